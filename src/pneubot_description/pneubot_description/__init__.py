@@ -1,0 +1,1 @@
+"""pneubot_description: the robot model (URDF, kinematics, gravity, linkage), ROS-free."""

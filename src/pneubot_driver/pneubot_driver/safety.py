@@ -1,0 +1,967 @@
+"""Safety supervisor: the last word before the valves.
+
+One module, shared by ``pneubot_sim`` and ``pneubot_driver``, that decides
+each control cycle which voltage reaches the valve pair of each joint
+(``../shared/DESIGN.md``, "Safety: the last word before the valves").  It
+imports no ROS: the node turns messages and clocks into plain numbers, calls
+:meth:`SafetySupervisor.on_command` for each ``/valve_command`` and
+:meth:`SafetySupervisor.step` once per control cycle, and publishes what
+comes back.
+
+States (numbers as the ``pneubot_msgs/SafetyStatus`` constants)::
+
+    NOT_STARTED --reset()--> OK --trigger--> PROTECTIVE_STOP --reset()--> OK
+         |                                        ^
+         +-------------------stop()---------------+
+
+Triggers, checked in this order, each latching ``PROTECTIVE_STOP`` from OK:
+
+===========================  ====================================  ===========
+trigger                      reason (start of the text)            source
+===========================  ====================================  ===========
+NaN/Inf in a command         ``NaN in valve command (joint2)``     command
+demand age > demand timeout  ``joint demand stale``                command
+no command for timeout       ``no valve command for 60 ms``        watchdog
+own sensors not fresh        ``sensors silent``                    sensors
+joint angle reading failed   ``joint angle reading failed``        sensors
+force reading not finite     ``force reading not finite``          sensors
+|F| above the force limit    ``force 72.0 N above limit 60 N``     force
+end-point outside the box    ``end-point (...) outside workspace`` workspace
+late cycles in a row         ``10 late cycles in a row``           timing
+``/safety/stop``             ``stop requested``                    service
+===========================  ====================================  ===========
+
+The first two act when the command arrives, the rest in :meth:`step`.  While
+latched, the first cause is kept as the reason; later triggers do not
+restart the ramp.  A command outside the valve range is clamped and counted,
+not latched: saturation is normal operation.
+
+Safe state ("float"): per joint the voltage that balances the modelled
+residual gravity torque at the current pose, with velocity damping,
+
+.. math:: u_f(q, \\dot q) = u_g(q) - d \\, \\dot q
+
+supplied by the caller as ``float_voltage(q, qd_est)`` (see
+:func:`make_float_voltage`).  Where the joint angle itself failed
+(``q is None`` or not finite) the safe value is 0 V per joint: equal chamber
+pressures.  Entering the safe state is a controlled stop, a linear ramp from
+the voltage applied at the instant of the latch, :math:`u_0`, latched at time
+:math:`t_0`,
+
+.. math:: u(t) = (1 - \\alpha) u_0 + \\alpha u_f(t), \\quad
+          \\alpha = \\min\\left(1, \\frac{t - t_0}{T_{stop}}\\right)
+
+so with a constant float value the change per cycle of length
+:math:`\\Delta t` is :math:`|u_0 - u_f| \\Delta t / T_{stop}` and the float
+value is reached at :math:`t_0 + T_{stop}`; afterwards the output tracks
+:math:`u_f`.  A linear ramp is used rather than a cosine one because its
+largest step per cycle is the smallest possible for a given stop time (a
+cosine ramp's is pi/2 times larger).  This is a stop category 2 in the sense
+of IEC 60204-1, 9.2.2 (controlled stop, power left on the actuators), the
+protective stop of ISO 10218-1, 5.5.3.
+
+Start-up: the supervisor starts latched as ``NOT_STARTED`` and outputs the
+float value itself, with no ramp, since no command has been applied that it
+could step away from (the driver sets its valve outputs to this value when
+it opens them).  After :meth:`SafetySupervisor.reset` (from ``NOT_STARTED``
+or ``PROTECTIVE_STOP``) the stored command is applied as it is, without a
+ramp: the servo and admittance nodes watch ``/safety/status`` and restart
+bumplessly from the measured pose on the transition to OK, so the first
+command after a reset is expected to be close to what the valves already
+hold.  A servo that does not do so will see a step at the reset.
+
+Times are in seconds on one monotonic clock (wall clock in ``realtime``,
+simulated time in ``lockstep``); voltages in V, angles in rad, forces in N,
+positions in m in the task frame (x vertical up, y horizontal reach, origin
+on the joint2 axis).
+
+Examples
+--------
+>>> import numpy as np
+>>> cfg = SafetyConfig()
+>>> sup = SafetySupervisor(cfg, ['joint1', 'joint2', 'joint3'],
+...                        lambda q, qd: np.zeros(3))
+>>> inputs = SafetyInputs(now_s=0.0, q=np.zeros(3), qd_est=np.zeros(3),
+...                       endpoint_xy=np.array([0.0, 0.5]), force_n=0.0)
+>>> sup.on_command(0.0, 0.0, [1.0, 2.0, 3.0], 0.0,
+...                ['joint1', 'joint2', 'joint3']).accepted
+True
+>>> sup.reset(inputs)
+(True, 'reset; cleared: not started')
+>>> sup.step(inputs).u
+array([1., 2., 3.])
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+from dataclasses import dataclass, field
+from enum import IntEnum
+from typing import Any, Callable, Mapping, Optional, Sequence, Union
+
+import numpy as np
+
+from pneubot_driver.errors import DriverConfigError
+
+__all__ = [
+    'SafetyState',
+    'TaskWorkspace',
+    'SafetyConfig',
+    'SafetyInputs',
+    'CommandVerdict',
+    'SafetyTransition',
+    'SafetyOutput',
+    'SafetySupervisor',
+    'make_float_voltage',
+    'samples_fresh',
+]
+
+# Float-time slack: 1 ns, far below any cycle, so that an elapsed time
+# computed as a difference of sums of 0.01 s is not judged late by rounding.
+_TIME_EPS_S = 1e-9
+
+PerJoint = Union[float, Sequence[float]]
+FloatVoltage = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+class SafetyState(IntEnum):
+    """Supervisor state; the numbers are those of ``pneubot_msgs/SafetyStatus``."""
+
+    NOT_STARTED = 0
+    OK = 1
+    PROTECTIVE_STOP = 2
+
+
+# ---------------------------------------------------------------------------
+# Configuration
+# ---------------------------------------------------------------------------
+
+def _config_error(path: str, attr: str, value: Any, unit: str,
+                  allowed: str) -> DriverConfigError:
+    unit_txt = f' {unit}' if unit else ''
+    return DriverConfigError(
+        f'safety.{path} ({attr}) = {value!r}{unit_txt}: allowed {allowed}')
+
+
+def _check_real(path: str, attr: str, value: Any, unit: str,
+                lo: float, hi: float, lo_open: bool, hi_open: bool) -> float:
+    """Return ``value`` as float if finite and within the interval, else raise."""
+    left = '(' if lo_open else '['
+    right = ')' if hi_open else ']'
+    unit_txt = f' {unit}' if unit else ''
+    allowed = f'range {left}{lo:g}, {hi:g}{right}{unit_txt}'
+    if isinstance(value, bool):
+        raise _config_error(path, attr, value, unit, allowed)
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise _config_error(path, attr, value, unit, allowed) from None
+    below = x <= lo if lo_open else x < lo
+    above = x >= hi if hi_open else x > hi
+    if not math.isfinite(x) or below or above:
+        raise _config_error(path, attr, value, unit, allowed)
+    return x
+
+
+def _per_joint_values(path: str, attr: str, value: Any, unit: str,
+                      n_joints: Optional[int]) -> list:
+    """Expand a scalar or a per-joint list into a list of raw entries."""
+    if np.ndim(value) == 0:
+        return [value] if n_joints is None else [value] * n_joints
+    entries = list(value)
+    if len(entries) == 0 or (n_joints is not None and len(entries) != n_joints):
+        want = 'a non-empty list' if n_joints is None else \
+            f'a scalar or a list of {n_joints} (one per joint)'
+        raise _config_error(path, attr, value, unit, want)
+    return entries
+
+
+@dataclass
+class TaskWorkspace:
+    """Axis-aligned box in the task frame that the end-point must stay in.
+
+    Task frame (DESIGN.md): origin on the joint2 axis, x vertical up,
+    y horizontal reach away from the base; all bounds in m.
+    """
+
+    x_min: float = -0.45
+    x_max: float = 0.35
+    y_min: float = 0.20
+    y_max: float = 0.80
+
+    def validate(self) -> None:
+        """Raise :class:`DriverConfigError` unless each bound is finite, within
+        [-5, 5] m, and min < max on both axes."""
+        for name in ('x_min', 'x_max', 'y_min', 'y_max'):
+            _check_real(f'workspace.{name}', f'workspace.{name}',
+                        getattr(self, name), 'm', -5.0, 5.0, False, False)
+        for axis in ('x', 'y'):
+            lo = float(getattr(self, f'{axis}_min'))
+            hi = float(getattr(self, f'{axis}_max'))
+            if not lo < hi:
+                raise _config_error(
+                    f'workspace.{axis}_max', f'workspace.{axis}_max', hi, 'm',
+                    f'range ({lo:g}, 5] m (above workspace.{axis}_min)')
+
+    def contains(self, xy: Sequence[float]) -> bool:
+        """True when the task-frame point ``xy = (x, y)`` (m) is inside the
+        box, bounds included."""
+        x, y = float(xy[0]), float(xy[1])
+        return self.x_min <= x <= self.x_max and self.y_min <= y <= self.y_max
+
+    def describe(self) -> str:
+        """The box as text, e.g. ``x [-0.45, 0.35] y [0.2, 0.8] m``."""
+        return (f'x [{self.x_min:g}, {self.x_max:g}] '
+                f'y [{self.y_min:g}, {self.y_max:g}] m')
+
+
+# (yaml section, yaml key) -> SafetyConfig attribute.  The section names are
+# those of DESIGN.md (timeouts.command, limits.force, limits.stop_time, ...).
+_YAML_KEYS = {
+    ('timeouts', 'command'): 'command_timeout_s',
+    ('timeouts', 'demand'): 'demand_timeout_s',
+    ('timeouts', 'sensor'): 'sensor_timeout_s',
+    ('timeouts', 'late_cycles'): 'late_cycles',
+    ('limits', 'force'): 'force_limit_n',
+    ('limits', 'stop_time'): 'stop_time_s',
+    ('valve', 'u_min'): 'u_min',
+    ('valve', 'u_max'): 'u_max',
+    ('float', 'damping'): 'damping_v_per_rad_s',
+}
+_YAML_PATH = {attr: f'{sec}.{key}' for (sec, key), attr in _YAML_KEYS.items()}
+_YAML_PATH['workspace'] = 'workspace'
+
+
+@dataclass
+class SafetyConfig:
+    """Thresholds of the safety supervisor (DESIGN.md, "Safety").
+
+    Attributes
+    ----------
+    command_timeout_s : float
+        ``timeouts.command``: longest gap between accepted valve commands,
+        s, (0, 1]. Default 0.05 (5 samples at 100 Hz).
+    demand_timeout_s : float
+        ``timeouts.demand``: oldest joint demand a command may be computed
+        from, s, (0, 1]. Default 0.05.
+    sensor_timeout_s : float
+        ``timeouts.sensor``: oldest own sensor sample that still counts as
+        fresh, s, (0, 1]. Default 0.03. Applied by the caller, which passes
+        the result as :attr:`SafetyInputs.sensors_fresh` (see
+        :func:`samples_fresh`).
+    late_cycles : int
+        ``timeouts.late_cycles``: late control cycles in a row that latch,
+        [1, 1000]. Default 10.
+    force_limit_n : float
+        ``limits.force``: ceiling on the measured end-point force magnitude,
+        N, (0, 500]. Default 60.
+    workspace : TaskWorkspace
+        ``workspace``: task-frame box for the measured end-point, m.
+    stop_time_s : float
+        ``limits.stop_time``: duration of the ramp to the safe state, s,
+        (0, 2]. Default 0.1.
+    u_min, u_max : float or sequence of float
+        ``valve.u_min``, ``valve.u_max``: valve command range, V, scalar or
+        one per joint; u_min in [-100, 0), u_max in (0, 100]: 0 V (equal
+        chamber pressures) must lie inside. Defaults -10, +10.
+    damping_v_per_rad_s : float or sequence of float
+        ``float.damping``: velocity damping of the float state,
+        V/(rad/s), [0, 10], scalar or one per joint. Default 0.03 each (see
+        ``config/safety.yaml`` for the reasoning).
+    """
+
+    command_timeout_s: float = 0.05
+    demand_timeout_s: float = 0.05
+    sensor_timeout_s: float = 0.03
+    late_cycles: int = 10
+    force_limit_n: float = 60.0
+    workspace: TaskWorkspace = field(default_factory=TaskWorkspace)
+    stop_time_s: float = 0.1
+    u_min: PerJoint = -10.0
+    u_max: PerJoint = 10.0
+    damping_v_per_rad_s: PerJoint = field(
+        default_factory=lambda: [0.03, 0.03, 0.03])
+
+    def validate(self, n_joints: Optional[int] = None) -> None:
+        """Check every field; raise :class:`DriverConfigError` naming the
+        field, the value, the unit and the allowed range.
+
+        Parameters
+        ----------
+        n_joints : int, optional
+            When given, per-joint lists must have this length.
+        """
+        for attr in ('command_timeout_s', 'demand_timeout_s',
+                     'sensor_timeout_s'):
+            _check_real(_YAML_PATH[attr], attr, getattr(self, attr), 's',
+                        0.0, 1.0, True, False)
+        late = self.late_cycles
+        if (isinstance(late, bool) or not isinstance(late, (int, np.integer))
+                or not 1 <= late <= 1000):
+            raise _config_error(_YAML_PATH['late_cycles'], 'late_cycles',
+                                late, 'cycles', 'integer range [1, 1000]')
+        _check_real(_YAML_PATH['force_limit_n'], 'force_limit_n',
+                    self.force_limit_n, 'N', 0.0, 500.0, True, False)
+        _check_real(_YAML_PATH['stop_time_s'], 'stop_time_s',
+                    self.stop_time_s, 's', 0.0, 2.0, True, False)
+        if not isinstance(self.workspace, TaskWorkspace):
+            raise _config_error('workspace', 'workspace', self.workspace, 'm',
+                                'a TaskWorkspace or a mapping of x_min, '
+                                'x_max, y_min, y_max')
+        self.workspace.validate()
+        for attr, lo, hi, lo_open, hi_open, unit in (
+                ('u_min', -100.0, 0.0, False, True, 'V'),
+                ('u_max', 0.0, 100.0, True, False, 'V'),
+                ('damping_v_per_rad_s', 0.0, 10.0, False, False, 'V/(rad/s)')):
+            path = _YAML_PATH[attr]
+            value = getattr(self, attr)
+            entries = _per_joint_values(path, attr, value, unit, n_joints)
+            for i, entry in enumerate(entries):
+                where = attr if len(entries) == 1 and np.ndim(value) == 0 \
+                    else f'{attr}[{i}]'
+                _check_real(path, where, entry, unit, lo, hi, lo_open, hi_open)
+
+    def per_joint(self, attr: str, n_joints: int) -> np.ndarray:
+        """``u_min``, ``u_max`` or ``damping_v_per_rad_s`` as an array of
+        ``n_joints`` floats (a scalar is repeated)."""
+        if attr not in ('u_min', 'u_max', 'damping_v_per_rad_s'):
+            raise DriverConfigError(
+                f'per_joint: {attr!r} is not a per-joint field; allowed '
+                "'u_min', 'u_max', 'damping_v_per_rad_s'")
+        entries = _per_joint_values(_YAML_PATH[attr], attr,
+                                    getattr(self, attr), '', n_joints)
+        return np.array([float(e) for e in entries])
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> 'SafetyConfig':
+        """Build and validate a config from the ``safety:`` YAML section.
+
+        Accepts the DESIGN.md layout (``timeouts: {command, demand, sensor,
+        late_cycles}``, ``limits: {force, stop_time}``, ``valve: {u_min,
+        u_max}``, ``workspace: {x_min, x_max, y_min, y_max}``,
+        ``float: {damping}``), optionally wrapped in ``{'safety': {...}}``,
+        and the flat attribute names (``command_timeout_s``, ...).  Missing
+        keys keep their defaults; an unknown key or a field given twice
+        raises :class:`DriverConfigError`.
+        """
+        if not isinstance(d, Mapping):
+            raise DriverConfigError(
+                f'safety: expected a mapping, got {type(d).__name__}')
+        if set(d) == {'safety'} and isinstance(d['safety'], Mapping):
+            d = d['safety']
+        sections = {sec for sec, _ in _YAML_KEYS}
+        attrs = {f.name for f in dataclasses.fields(cls)}
+        kwargs: dict = {}
+
+        def put(attr: str, value: Any, path: str) -> None:
+            if attr in kwargs:
+                raise DriverConfigError(
+                    f'safety.{path} ({attr}) given twice')
+            kwargs[attr] = value
+
+        for key, value in d.items():
+            if key in sections:
+                if not isinstance(value, Mapping):
+                    raise DriverConfigError(
+                        f'safety.{key} = {value!r}: expected a mapping')
+                for sub, sub_value in value.items():
+                    attr = _YAML_KEYS.get((key, sub))
+                    if attr is None:
+                        allowed = sorted(k for s, k in _YAML_KEYS if s == key)
+                        raise DriverConfigError(
+                            f'safety.{key}.{sub}: unknown key; allowed '
+                            f'{allowed}')
+                    put(attr, sub_value, f'{key}.{sub}')
+            elif key in attrs:
+                put(key, value, _YAML_PATH.get(key, key))
+            else:
+                raise DriverConfigError(
+                    f'safety.{key}: unknown key; allowed sections '
+                    f'{sorted(sections | {"workspace"})} or fields '
+                    f'{sorted(attrs)}')
+        ws = kwargs.get('workspace')
+        if isinstance(ws, Mapping):
+            known = {f.name for f in dataclasses.fields(TaskWorkspace)}
+            unknown = set(ws) - known
+            if unknown:
+                raise DriverConfigError(
+                    f'safety.workspace.{sorted(unknown)[0]}: unknown key; '
+                    f'allowed {sorted(known)}')
+            kwargs['workspace'] = TaskWorkspace(**ws)
+        for attr in ('u_min', 'u_max', 'damping_v_per_rad_s'):
+            if attr in kwargs and np.ndim(kwargs[attr]) > 0:
+                kwargs[attr] = list(kwargs[attr])
+        config = cls(**kwargs)
+        config.validate()
+        return config
+
+
+# ---------------------------------------------------------------------------
+# Cycle data
+# ---------------------------------------------------------------------------
+
+@dataclass
+class SafetyInputs:
+    """What the node measured for one control cycle.
+
+    Attributes
+    ----------
+    now_s : float
+        Sample time of this cycle, s, monotonic (the stamp of sample k).
+    q : numpy.ndarray or None
+        Joint angles, rad, one per joint; None when the angle reading failed.
+    qd_est : numpy.ndarray or None
+        Estimated joint velocities, rad/s (velocity is not measured).
+    endpoint_xy : numpy.ndarray or None
+        Measured end-point (x, y) in the task frame, m; None if unknown.
+    force_n : float or numpy.ndarray
+        Measured end-point force, N: a vector (its Euclidean norm is
+        compared with the limit) or its magnitude.
+    sensors_fresh : bool
+        True when the node's own sensors (joint and force) were sampled
+        within ``sensor_timeout_s`` (the sim: True unless a gap is injected).
+    late : bool
+        True when this control cycle ran late.
+    """
+
+    now_s: float
+    q: Optional[np.ndarray]
+    qd_est: Optional[np.ndarray]
+    endpoint_xy: Optional[np.ndarray]
+    force_n: Union[float, np.ndarray]
+    sensors_fresh: bool = True
+    late: bool = False
+
+
+@dataclass(frozen=True)
+class CommandVerdict:
+    """Answer to one valve command: ``accepted`` and why not, if not."""
+
+    accepted: bool
+    reason: str
+
+
+@dataclass(frozen=True)
+class SafetyTransition:
+    """One state change, to be published and logged exactly once."""
+
+    old: SafetyState
+    new: SafetyState
+    reason: str
+    source: str
+    time_s: Optional[float]
+
+
+@dataclass
+class SafetyOutput:
+    """Result of one :meth:`SafetySupervisor.step`.
+
+    Attributes
+    ----------
+    u : numpy.ndarray
+        Voltages to apply, V, one per joint; always finite and within
+        [u_min, u_max].
+    state : SafetyState
+    reason, source : str
+        Why the supervisor is in ``state`` and who caused it.
+    clamped : numpy.ndarray of bool
+        Per joint: the voltage asked for (command, or float value while
+        stopped) was outside [u_min, u_max] and was clamped.
+    counts : dict of str to int
+        Running counters: ``accepted`` commands; ``refused`` commands
+        (malformed, non-finite, stale demand); ``duplicates`` (stamp not
+        newer than the last accepted one: duplicate or out of order);
+        ``clamped`` (joint-cycles clamped); ``late`` (late cycles in
+        total); ``late_in_row`` (current run of late cycles).
+    u_float : numpy.ndarray
+        The float (safe) value at this cycle, V, clamped to the range.
+    events : tuple of SafetyTransition
+        Transitions since the previous step (including those caused by
+        :meth:`~SafetySupervisor.on_command`, :meth:`~SafetySupervisor.stop`
+        and :meth:`~SafetySupervisor.reset`), each reported exactly once.
+    """
+
+    u: np.ndarray
+    state: SafetyState
+    reason: str
+    source: str
+    clamped: np.ndarray
+    counts: dict
+    u_float: np.ndarray
+    events: tuple = ()
+
+    @property
+    def latched(self) -> bool:
+        """True unless the state is OK."""
+        return self.state != SafetyState.OK
+
+
+# ---------------------------------------------------------------------------
+# Helpers for the caller
+# ---------------------------------------------------------------------------
+
+def make_float_voltage(
+        gravity_balance_v: Callable[[np.ndarray], np.ndarray],
+        damping_v_per_rad_s: PerJoint) -> FloatVoltage:
+    """Build the ``float_voltage`` callable of :class:`SafetySupervisor`.
+
+    .. math:: u_f(q, \\dot q) = u_g(q) - d \\, \\dot q
+
+    Parameters
+    ----------
+    gravity_balance_v : callable
+        ``u_g(q)``: per-joint valve voltage, V, whose cylinder torque
+        balances the modelled residual gravity torque at pose ``q`` (rad);
+        from the robot model (pneubot_description) and the inverted torque
+        per volt.
+    damping_v_per_rad_s : float or sequence
+        ``d``, V/(rad/s), scalar or per joint; positive voltage is taken to
+        accelerate the joint positively, so ``-d * qd`` opposes motion.
+
+    Returns
+    -------
+    callable
+        ``float_voltage(q, qd_est) -> numpy.ndarray``; a ``qd_est`` of None
+        is taken as zero velocity.
+    """
+    damping = np.asarray(damping_v_per_rad_s, dtype=float)
+
+    def float_voltage(q: np.ndarray, qd_est: Optional[np.ndarray]) -> np.ndarray:
+        u_g = np.asarray(gravity_balance_v(q), dtype=float)
+        if qd_est is None:
+            return u_g
+        return u_g - damping * np.asarray(qd_est, dtype=float)
+
+    return float_voltage
+
+
+def samples_fresh(now_s: float, sample_times_s: Sequence[Optional[float]],
+                  timeout_s: float) -> bool:
+    """True when every sample time is known and at most ``timeout_s`` old.
+
+    For :attr:`SafetyInputs.sensors_fresh`: pass the times (s) of the last
+    good joint reading and the last good force reading, and
+    ``config.sensor_timeout_s``.
+    """
+    return all(t is not None and now_s - t <= timeout_s + _TIME_EPS_S
+               for t in sample_times_s)
+
+
+def _nonfinite_word(x: float) -> str:
+    return 'NaN' if math.isnan(x) else 'Inf'
+
+
+# ---------------------------------------------------------------------------
+# The supervisor
+# ---------------------------------------------------------------------------
+
+class SafetySupervisor:
+    """Latching protective stop between the servo and the valves.
+
+    Parameters
+    ----------
+    config : SafetyConfig
+        Thresholds; validated here against ``len(joint_names)``.
+    joint_names : sequence of str
+        Joint order of every array in and out (``joint1..3``).
+    float_voltage : callable
+        ``float_voltage(q, qd_est) -> array`` of the float (safe) voltages,
+        V, at pose ``q`` (rad) and velocity ``qd_est`` (rad/s); see
+        :func:`make_float_voltage`.  Not called when ``q`` failed (0 V is
+        used).  Entries that are not finite are replaced by 0 V.
+    on_transition : callable, optional
+        Called with a :class:`SafetyTransition` at each state change, at
+        once.  The same transitions are also returned, once each, in
+        :attr:`SafetyOutput.events` of the next :meth:`step`: a node uses
+        one of the two.
+
+    Notes
+    -----
+    Methods may be called from several threads: one lock guards the state.
+    See the module docstring for the triggers, the ramp and the reset rule.
+    """
+
+    def __init__(self, config: SafetyConfig, joint_names: Sequence[str],
+                 float_voltage: FloatVoltage,
+                 on_transition: Optional[Callable[[SafetyTransition], None]]
+                 = None) -> None:
+        names = list(joint_names)
+        if not names or len(set(names)) != len(names) or \
+                not all(isinstance(n, str) and n for n in names):
+            raise DriverConfigError(
+                f'joint_names = {names!r}: allowed a non-empty list of '
+                'distinct non-empty strings')
+        if not callable(float_voltage):
+            raise DriverConfigError(
+                f'float_voltage = {float_voltage!r}: allowed a callable '
+                '(q, qd_est) -> voltages')
+        config.validate(n_joints=len(names))
+        self._config = config
+        self._names = names
+        self._index = {n: i for i, n in enumerate(names)}
+        self._n = len(names)
+        self._float_voltage = float_voltage
+        self._on_transition = on_transition
+        self._u_lo = config.per_joint('u_min', self._n)
+        self._u_hi = config.per_joint('u_max', self._n)
+        self._lock = threading.RLock()
+
+        self._state = SafetyState.NOT_STARTED
+        self._reason = 'not started'
+        self._source = 'init'
+        self._pending: list = []
+        # Last accepted command, in supervisor joint order.
+        self._u_cmd: Optional[np.ndarray] = None
+        self._cmd_arrival_s: Optional[float] = None
+        self._cmd_stamp_s: Optional[float] = None
+        self._last_refusal: Optional[str] = None
+        # What was applied, and the ramp of the current stop.
+        self._u_applied: Optional[np.ndarray] = None
+        self._last_step_s: Optional[float] = None
+        self._last_inputs: Optional[SafetyInputs] = None
+        self._ramp_from_u: Optional[np.ndarray] = None
+        self._ramp_t0_s: Optional[float] = None
+        self._late_in_row = 0
+        self._counts = {'accepted': 0, 'refused': 0, 'duplicates': 0,
+                        'clamped': 0, 'late': 0}
+
+    # -- read-only views ----------------------------------------------------
+    @property
+    def config(self) -> SafetyConfig:
+        return self._config
+
+    @property
+    def joint_names(self) -> list:
+        return list(self._names)
+
+    @property
+    def state(self) -> SafetyState:
+        return self._state
+
+    @property
+    def reason(self) -> str:
+        return self._reason
+
+    @property
+    def source(self) -> str:
+        return self._source
+
+    @property
+    def counts(self) -> dict:
+        """Copy of the counters (see :class:`SafetyOutput`)."""
+        with self._lock:
+            return self._counts_copy()
+
+    # -- commands -----------------------------------------------------------
+    def on_command(self, now_s: float, stamp_s: float, u: Sequence[float],
+                   demand_age_s: float,
+                   joint_names: Sequence[str]) -> CommandVerdict:
+        """Check one ``/valve_command`` and store it if it is good.
+
+        Parameters
+        ----------
+        now_s : float
+            Arrival time, s, on the clock of :attr:`SafetyInputs.now_s`.
+        stamp_s : float
+            The command's stamp (the sample it answers), s.
+        u : sequence of float
+            Valve voltages, V, in the order of ``joint_names``.
+        demand_age_s : float
+            Age of the joint demand the servo used, s.
+        joint_names : sequence of str
+            Joint names of the command; any order, each joint exactly once.
+
+        Returns
+        -------
+        CommandVerdict
+            Refused: wrong names or length, a non-numeric value; NaN/Inf in
+            the voltages, stamp or age (latches); a stamp not newer than
+            the last accepted one (counted as a duplicate, not latched); a
+            demand older than ``demand_timeout_s`` (latches "joint demand
+            stale").  A refused command never reaches the valves and does
+            not feed the command watchdog.
+        """
+        now_s = self._finite_time(now_s, 'now_s')
+        with self._lock:
+            names = list(joint_names)
+            if len(names) != self._n or set(names) != set(self._names):
+                return self._refuse(
+                    f'joint names {names} do not match {self._names}')
+            try:
+                values = np.asarray(u, dtype=float)
+            except (TypeError, ValueError):
+                return self._refuse('valve voltages are not numbers')
+            if values.shape != (self._n,):
+                return self._refuse(
+                    f'{values.size} valve voltages for {self._n} joints')
+            for i, x in enumerate(values):
+                if not math.isfinite(x):
+                    return self._refuse_and_latch(
+                        f'{_nonfinite_word(x)} in valve command '
+                        f'({names[i]})', now_s)
+            try:
+                stamp = float(stamp_s)
+                age = float(demand_age_s)
+            except (TypeError, ValueError):
+                return self._refuse('stamp or demand age is not a number')
+            for label, x in (('stamp', stamp), ('demand age', age)):
+                if not math.isfinite(x):
+                    return self._refuse_and_latch(
+                        f'{_nonfinite_word(x)} in valve command ({label})',
+                        now_s)
+            if self._cmd_stamp_s is not None and stamp <= self._cmd_stamp_s:
+                self._counts['duplicates'] += 1
+                if stamp == self._cmd_stamp_s:
+                    why = f'duplicate stamp {stamp:.6f} s'
+                else:
+                    why = (f'out-of-order stamp {stamp:.6f} s, older than '
+                           f'last accepted {self._cmd_stamp_s:.6f} s')
+                return CommandVerdict(False, why)
+            limit = self._config.demand_timeout_s
+            if age > limit + _TIME_EPS_S:
+                return self._refuse_and_latch(
+                    f'joint demand stale: age {age * 1e3:.0f} ms > '
+                    f'{limit * 1e3:.0f} ms', now_s)
+            ordered = np.empty(self._n)
+            for name, x in zip(names, values):
+                ordered[self._index[name]] = x
+            self._u_cmd = ordered
+            self._cmd_arrival_s = now_s
+            self._cmd_stamp_s = stamp
+            self._last_refusal = None
+            self._counts['accepted'] += 1
+            return CommandVerdict(True, 'accepted')
+
+    def stop(self, reason: str = 'stop requested', source: str = 'service',
+             now_s: Optional[float] = None) -> None:
+        """Latch a protective stop (``/safety/stop``), also from NOT_STARTED.
+
+        The ramp starts at ``now_s`` if given, else at the time of the last
+        :meth:`step` (the voltage applied since then is the ramp's start),
+        or at the next step if none has run.
+        """
+        t = None if now_s is None else self._finite_time(now_s, 'now_s')
+        with self._lock:
+            if t is None:
+                t = self._last_step_s
+            self._latch(reason, source, t, from_not_started=True)
+
+    def reset(self, inputs_or_now: Union[SafetyInputs, float]
+              ) -> tuple:
+        """Clear a latch (``/safety/reset``) if, and only if, its cause is gone.
+
+        Parameters
+        ----------
+        inputs_or_now : SafetyInputs or float
+            The current measurements, or only the current time (s), in which
+            case the measurements of the last :meth:`step` are judged.
+
+        Returns
+        -------
+        ok : bool
+        message : str
+            On refusal, the cause still present, e.g. ``"reset refused: no
+            valve command for 120 ms"``.
+
+        Notes
+        -----
+        Conditions: the most recent valve command was accepted and arrived
+        within ``command_timeout_s``; sensors fresh; joint angles, force and
+        end-point valid; force within the limit; end-point in the
+        workspace; the last cycle on time.  A ``stop()`` leaves no
+        persistent cause.  After the reset the stored command is applied as
+        it is (no ramp); the controllers are expected to restart bumplessly
+        from the measured pose (module docstring).
+        """
+        with self._lock:
+            if isinstance(inputs_or_now, SafetyInputs):
+                inputs = inputs_or_now
+                now_s = self._finite_time(inputs.now_s, 'inputs.now_s')
+            else:
+                now_s = self._finite_time(inputs_or_now, 'now_s')
+                inputs = self._last_inputs
+            if self._state == SafetyState.OK:
+                return True, 'not latched: already OK'
+            if inputs is None:
+                return False, 'reset refused: no sensor sample yet'
+            cause = self._first_cause(inputs, now_s, for_reset=True)
+            if cause is not None:
+                return False, f'reset refused: {cause[0]}'
+            old_reason = self._reason
+            self._ramp_from_u = None
+            self._ramp_t0_s = None
+            self._transition(SafetyState.OK, f'reset; cleared: {old_reason}',
+                             'service', now_s)
+            return True, f'reset; cleared: {old_reason}'
+
+    # -- the control cycle ----------------------------------------------------
+    def step(self, inputs: SafetyInputs) -> SafetyOutput:
+        """Run the checks for one control cycle and return what to apply.
+
+        In OK the last accepted command, clamped to [u_min, u_max]; in
+        PROTECTIVE_STOP the ramp to, then the tracking of, the float value;
+        in NOT_STARTED the float value.
+        """
+        now_s = self._finite_time(inputs.now_s, 'inputs.now_s')
+        with self._lock:
+            if inputs.late:
+                self._counts['late'] += 1
+                self._late_in_row += 1
+            else:
+                self._late_in_row = 0
+            u_float_raw = self._float_value(inputs)
+            u_float = np.clip(u_float_raw, self._u_lo, self._u_hi)
+            float_clamped = u_float != u_float_raw
+
+            if self._state == SafetyState.OK:
+                cause = self._first_cause(inputs, now_s, for_reset=False)
+                if cause is not None:
+                    self._latch(cause[0], cause[1], now_s)
+
+            if self._state == SafetyState.OK:
+                u_raw = self._u_cmd
+                u = np.clip(u_raw, self._u_lo, self._u_hi)
+                clamped = u != u_raw
+            elif self._state == SafetyState.PROTECTIVE_STOP:
+                u = self._ramp(now_s, u_float)
+                clamped = float_clamped
+            else:
+                u = u_float
+                clamped = float_clamped
+            # Belt and braces: every path above is finite and in range.
+            u = np.clip(np.nan_to_num(u, nan=0.0), self._u_lo, self._u_hi)
+            self._counts['clamped'] += int(np.count_nonzero(clamped))
+            self._u_applied = u.copy()
+            self._last_step_s = now_s
+            self._last_inputs = inputs
+            events = tuple(self._pending)
+            self._pending.clear()
+            return SafetyOutput(u=u, state=self._state, reason=self._reason,
+                                source=self._source, clamped=clamped.copy(),
+                                counts=self._counts_copy(),
+                                u_float=u_float.copy(), events=events)
+
+    # -- internals ----------------------------------------------------------
+    @staticmethod
+    def _finite_time(t: Any, label: str) -> float:
+        x = float(t)
+        if not math.isfinite(x):
+            raise ValueError(f'{label} = {t!r} s: allowed a finite time')
+        return x
+
+    def _counts_copy(self) -> dict:
+        counts = dict(self._counts)
+        counts['late_in_row'] = self._late_in_row
+        return counts
+
+    def _refuse(self, why: str) -> CommandVerdict:
+        self._counts['refused'] += 1
+        self._last_refusal = why
+        return CommandVerdict(False, why)
+
+    def _refuse_and_latch(self, why: str, now_s: float) -> CommandVerdict:
+        self._latch(why, 'command', now_s)
+        return self._refuse(why)
+
+    def _transition(self, new: SafetyState, reason: str, source: str,
+                    time_s: Optional[float]) -> None:
+        event = SafetyTransition(self._state, new, reason, source, time_s)
+        self._state, self._reason, self._source = new, reason, source
+        self._pending.append(event)
+        if self._on_transition is not None:
+            self._on_transition(event)
+
+    def _latch(self, reason: str, source: str, time_s: Optional[float],
+               from_not_started: bool = False) -> None:
+        """OK -> PROTECTIVE_STOP (also NOT_STARTED, for an explicit stop);
+        while already latched the first cause is kept."""
+        if self._state == SafetyState.PROTECTIVE_STOP:
+            return
+        if self._state == SafetyState.NOT_STARTED and not from_not_started:
+            return
+        self._ramp_from_u = None if self._u_applied is None \
+            else self._u_applied.copy()
+        self._ramp_t0_s = time_s
+        self._transition(SafetyState.PROTECTIVE_STOP, reason, source, time_s)
+
+    def _ramp(self, now_s: float, u_float: np.ndarray) -> np.ndarray:
+        """u = (1 - a) u0 + a u_f, a = min(1, (t - t0) / T_stop)."""
+        if self._ramp_t0_s is None:
+            self._ramp_t0_s = now_s
+        if self._ramp_from_u is None:
+            self._ramp_from_u = u_float.copy()
+        alpha = (now_s - self._ramp_t0_s) / self._config.stop_time_s
+        # Snap the last ramp cycle to 1 against float rounding of t - t0.
+        alpha = 1.0 if alpha >= 1.0 - 1e-6 else max(0.0, alpha)
+        return (1.0 - alpha) * self._ramp_from_u + alpha * u_float
+
+    def _float_value(self, inputs: SafetyInputs) -> np.ndarray:
+        """Float voltages at this cycle; 0 V where the angle failed."""
+        q = inputs.q
+        if q is None:
+            return np.zeros(self._n)
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self._n,) or not np.all(np.isfinite(q)):
+            return np.zeros(self._n)
+        qd = inputs.qd_est
+        qd = np.zeros(self._n) if qd is None else np.asarray(qd, dtype=float)
+        if qd.shape != (self._n,):
+            qd = np.zeros(self._n)
+        qd = np.where(np.isfinite(qd), qd, 0.0)
+        u = np.asarray(self._float_voltage(q, qd), dtype=float)
+        if u.shape != (self._n,):
+            raise DriverConfigError(
+                f'float_voltage returned shape {u.shape}: allowed '
+                f'({self._n},), one voltage per joint')
+        return np.where(np.isfinite(u), u, 0.0)
+
+    def _first_cause(self, inputs: SafetyInputs, now_s: float,
+                     for_reset: bool) -> Optional[tuple]:
+        """First latching condition present, as (reason, source), in the
+        order of DESIGN.md; None if all clear."""
+        cfg = self._config
+        # 1. valve commands
+        if self._cmd_arrival_s is None:
+            return 'no valve command received', 'watchdog'
+        elapsed = now_s - self._cmd_arrival_s
+        if elapsed > cfg.command_timeout_s + _TIME_EPS_S:
+            return f'no valve command for {elapsed * 1e3:.0f} ms', 'watchdog'
+        if for_reset and self._last_refusal is not None:
+            return f'last valve command refused: {self._last_refusal}', \
+                'command'
+        # 2. own sensors
+        if not inputs.sensors_fresh:
+            return (f'sensors silent (no fresh joint or force reading '
+                    f'within {cfg.sensor_timeout_s * 1e3:.0f} ms)'), 'sensors'
+        q = inputs.q
+        if q is None or np.shape(q) != (self._n,) or \
+                not np.all(np.isfinite(np.asarray(q, dtype=float))):
+            return 'joint angle reading failed', 'sensors'
+        if inputs.force_n is None:
+            return 'force reading missing', 'sensors'
+        force = np.asarray(inputs.force_n, dtype=float)
+        if not np.all(np.isfinite(force)):
+            return 'force reading not finite', 'sensors'
+        # 3. force ceiling
+        magnitude = float(np.linalg.norm(np.atleast_1d(force)))
+        if magnitude > cfg.force_limit_n:
+            return (f'force {magnitude:.1f} N above limit '
+                    f'{cfg.force_limit_n:g} N'), 'force'
+        # 4. workspace
+        xy = inputs.endpoint_xy
+        if xy is None:
+            return 'end-point unknown', 'workspace'
+        xy = np.asarray(xy, dtype=float)
+        if xy.shape != (2,) or not np.all(np.isfinite(xy)):
+            return 'end-point not finite', 'workspace'
+        if not cfg.workspace.contains(xy):
+            return (f'end-point (x={xy[0]:.3f}, y={xy[1]:.3f}) m outside '
+                    f'workspace {cfg.workspace.describe()}'), 'workspace'
+        # 5. timing
+        if for_reset and self._late_in_row > 0:
+            return 'last control cycle was late', 'timing'
+        if self._late_in_row >= cfg.late_cycles:
+            return f'{self._late_in_row} late cycles in a row', 'timing'
+        return None

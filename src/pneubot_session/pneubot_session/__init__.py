@@ -1,0 +1,1 @@
+"""pneubot_session."""
