@@ -12,7 +12,7 @@ workspace:                          # task-frame box the end-point may occupy (m
   x_min: -0.45
   x_max: 0.35
   y_min: 0.25
-  y_max: 0.75
+  y_max: 0.70
 
 # Per joint: a double-acting cylinder on a triangle linkage. The cylinder runs from a
 # mount on the proximal link at distance a_m from the joint axis to a mount on the
@@ -22,15 +22,15 @@ workspace:                          # task-frame box the end-point may occupy (m
 linkage:
   joint1: {a_m: 0.08, b_m: 0.25, phi0_rad: 1.70, ref_rad: 0.0}
   joint2: {a_m: 0.08, b_m: 0.25, phi0_rad: 1.20, ref_rad: 0.50}
-  joint3: {a_m: 0.06, b_m: 0.20, phi0_rad: 3.25, ref_rad: -1.55}
+  joint3: {a_m: 0.06, b_m: 0.08, phi0_rad: 3.45, ref_rad: -1.55}
 
 # Cylinder and valves, shared by the sim (plant) and the controllers (torque per volt).
 cylinder:
   joint1: {area_m2: 8.04e-4}        # m^2, 32 mm bore, through-rod (equal areas)
   joint2: {area_m2: 8.04e-4}
-  joint3: {area_m2: 8.04e-4}
+  joint3: {area_m2: 1.116e-3}      # m^2, 37.7 mm bore: the shorter linkage needs more force
 valves:
-  pressure_gain_pa_per_v: 1.97e6    # Pa/V: chamber pressure P_eq +/- k_v * u
+  pressure_gain_pa_per_v: 2.45e6    # Pa/V: chamber pressure P_eq +/- k_v * u
   p_eq_pa: 3.5e5                    # Pa (absolute), equilibrium chamber pressure
   p_supply_pa: 6.0e5                # Pa (absolute)
   p_atm_pa: 1.013e5                 # Pa (absolute)

@@ -13,8 +13,8 @@ safety:
     force: 60.0        # N, (0, 500]: ceiling on the measured end-point force magnitude
     stop_time: 0.1     # s, (0, 2]: linear ramp from the applied voltage to the float (safe) value
   valve:
-    u_min: -10.0       # V, [-100, 0): lowest valve command (scalar or one per joint); below is clamped and counted, not latched
-    u_max: 10.0        # V, (0, 100]: highest valve command (scalar or one per joint); 0 V = equal chamber pressures
+    u_min: -0.12       # V, [-100, 0): lowest control voltage (scalar or per joint), the valves' range (config/robot.yaml u_limit_v); below is clamped and counted, not latched
+    u_max: 0.12        # V, (0, 100]: highest control voltage (scalar or per joint); 0 V = equal chamber pressures
   workspace:           # task frame: origin on the joint2 axis, x vertical up, y horizontal reach; bounds included
     x_min: -0.45       # m, [-5, 5]
     x_max: 0.35        # m, [-5, 5], > x_min

@@ -79,7 +79,7 @@
     <child link="link3"/>
     <origin xyz="0.40 0 0" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
-    <limit lower="-2.5" upper="-0.6" effort="30.0" velocity="4.0"/>
+    <limit lower="-2.5" upper="-0.9" effort="30.0" velocity="4.0"/>
     <dynamics damping="0.0" friction="0.0"/>
   </joint>
 

@@ -95,12 +95,12 @@ def test_gravity_matches_hand_computation(model):
 
 
 def test_torque_arm_matches_hand_geometry():
-    lk = Linkage(a_m=0.06, b_m=0.20, phi0_rad=3.25, ref_rad=-1.55)
+    lk = Linkage(a_m=0.06, b_m=0.08, phi0_rad=3.45, ref_rad=-1.55)
     for theta in (-2.0, -1.55, -1.0):
-        phi = theta + 3.25
+        phi = theta + 3.45
         # Triangle: mount A at (a, 0), mount B at b (cos phi, sin phi); arm = |OA x u_AB|.
         ax, ay = 0.06, 0.0
-        bx, by = 0.20 * math.cos(phi), 0.20 * math.sin(phi)
+        bx, by = 0.08 * math.cos(phi), 0.08 * math.sin(phi)
         length = math.hypot(bx - ax, by - ay)
         ux, uy = (bx - ax) / length, (by - ay) / length
         arm = abs(ax * uy - ay * ux)
@@ -108,14 +108,14 @@ def test_torque_arm_matches_hand_geometry():
         assert float(lk.length(theta)) == pytest.approx(length, rel=1e-12)
     assert float(lk.gain(-1.55)) == pytest.approx(1.0)
     # Larger gain for negative angles about the mid angle, as in the paper.
-    assert float(lk.gain(-1.75)) > 1.03 > 0.97 > float(lk.gain(-1.35))
+    assert float(lk.gain(-1.75)) > 1.1 > 0.9 > float(lk.gain(-1.35))
 
 
 def test_torque_per_volt_and_balance_voltage(model):
     q = model.ik(model.home_xy)
     kt = model.torque_per_volt('joint3', q[2])
     lk = model.linkages['joint3']
-    assert kt == pytest.approx(lk.torque_arm(q[2]) * 8.04e-4 * 2 * 1.97e6)
+    assert kt == pytest.approx(lk.torque_arm(q[2]) * model.areas_m2["joint3"] * 2 * model.valves.pressure_gain_pa_per_v)
     u = model.balance_voltage(q)
     assert u[2] * model.torque_per_volt('joint3', q[2]) == pytest.approx(model.gravity(q)[2])
     assert abs(u[2]) < model.valves.u_limit_v  # the valves can hold the home pose

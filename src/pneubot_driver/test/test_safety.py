@@ -579,9 +579,11 @@ def test_config_validation_names_field_value_and_range(kwargs, expected):
 
 
 def test_config_from_yaml_file_matches_defaults():
+    # config/safety.yaml keeps every default but the valve range, which is this
+    # robot's control-voltage range (config/robot.yaml u_limit_v = 0.12 V).
     path = Path(__file__).resolve().parents[3] / 'config' / 'safety.yaml'
     config = SafetyConfig.from_dict(yaml.safe_load(path.read_text()))
-    assert config == SafetyConfig()
+    assert config == SafetyConfig(u_min=-0.12, u_max=0.12)
 
 
 def test_config_from_dict_nested_and_flat():

@@ -1,0 +1,17 @@
+# Richardson et al. (2005), Section 6, impedance test 2: K = 170 N/m, C = 50 N·s/m, M = 0,
+# the same on both task axes (x vertical up, y horizontal reach).
+# Force amplitude in the paper's experiment: ±8 N, sinusoidal in Fx and Fy (a person
+# pushing the end-point in a circle) while the robot extends and retracts in y
+# (config/trajectories/extend_retract.yaml).
+# Use: --ros-args --params-file config/impedance/test2.yaml
+pneubot_admittance:
+  ros__parameters:
+    stiffness:      # N/m, range [0, 500]
+      x: 170.0
+      y: 170.0
+    damping:        # N·s/m, range [10, 500]
+      x: 50.0
+      y: 50.0
+    mass:           # kg, range [0, 20]; 0 = spring-damper, as in therapy
+      x: 0.0
+      y: 0.0

@@ -1,0 +1,29 @@
+# pneubot_servo parameters (ros2 params file). Units: gains in V per rad (kp), V per rad.s (ki),
+# V.s per rad (kd), in the torque-linear units of U_des (volts at the linkage's reference angle).
+# PID gains: ISTE Nelder-Mead on the simulator's +0.2 rad step (kp bounded to 0.45 V/rad so a
+# 0.2 rad step does not saturate the valves), plus a small integral gain for the residual gravity.
+# Pole-placement models: identified on the simulator at 100 Hz by ./pneubot identify (ARX, two A
+# coefficients, one B coefficient, delay 2); joint3 matches the paper's Eq. (1).
+pneubot_servo:
+  ros__parameters:
+    rate_hz: 100.0
+    controller: pid
+    linearise: true
+    feedforward: true
+    u_limit_v: 0.12
+    velocity_filter_hz: 10.0
+    demand_filter_hz: 6.0
+    demand_filter_order: 1
+    pid:
+      joint1: {kp: 0.45, ki: 0.5, kd: 0.0095}
+      joint2: {kp: 0.45, ki: 0.5, kd: 0.0227}
+      joint3: {kp: 0.45, ki: 0.5, kd: 0.0028}
+    pole_placement:
+      sample_time: 0.01
+      pole_re: 0.3
+      pole_im: 0.05
+      integral: true
+      antiwindup: true
+      joint1: {a: [-1.8704, 0.8738], b: [0.0285], delay: 2}
+      joint2: {a: [-1.8947, 0.8952], b: [0.0183], delay: 2}
+      joint3: {a: [-1.7599, 0.7597], b: [0.0861], delay: 2}

@@ -1,0 +1,43 @@
+"""Shared fixtures for the pneubot_admittance core tests (no ROS needed)."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+_PACKAGE_ROOT = Path(__file__).resolve().parents[1]
+if str(_PACKAGE_ROOT) not in sys.path:          # run from a source tree without colcon
+    sys.path.insert(0, str(_PACKAGE_ROOT))
+
+REPO_ROOT = _PACKAGE_ROOT.parents[1]
+
+
+@pytest.fixture
+def dt_s():
+    """Control period of the tests, s (100 Hz)."""
+    return 0.01
+
+
+@pytest.fixture
+def rng():
+    """Seeded generator: the random force sequences are the same on every run."""
+    return np.random.default_rng(20050303)
+
+
+@pytest.fixture
+def config_dir():
+    """The repository's config/ directory (impedance presets, trajectories)."""
+    path = REPO_ROOT / 'config'
+    assert path.is_dir(), f'config directory not found at {path}'
+    return path
+
+
+@pytest.fixture
+def write_yaml(tmp_path):
+    """Write YAML text to a named file in a temporary directory; return its path."""
+    def _write(name, text):
+        path = tmp_path / name
+        path.write_text(text, encoding='utf-8')
+        return path
+    return _write

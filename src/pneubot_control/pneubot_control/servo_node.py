@@ -1,0 +1,290 @@
+"""pneubot_servo: one joint-space controller per joint, event-driven on /joint_states.
+
+Turns messages into numbers, calls :class:`pneubot_control.servo.Servo`, and
+publishes /valve_command (stamped like the joint states it answers, with the
+age of the demand used) and /servo/state. In lockstep (use_sim_time) it waits
+for the /joint_demand stamped like the joint states; in realtime it uses the
+newest demand. On the transition of /safety/status to OK it restarts from the
+measured pose (DESIGN.md, "On a reset").
+"""
+import math
+import sys
+from dataclasses import replace
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from pneubot_control.errors import ControlConfigError
+from pneubot_control.pid import PidGains
+from pneubot_control.servo import CONTROLLERS, RstSpec, Servo, ServoConfig
+from pneubot_description.model import JOINT_NAMES, RobotModel
+from pneubot_msgs.msg import SafetyStatus, ServoState, ValveCommand
+
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def _desc(text, lo=None, hi=None, read_only=False, integer=False):
+    d = ParameterDescriptor(description=text, read_only=read_only)
+    if lo is not None:
+        if integer:
+            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+    return d
+
+
+def _seconds(stamp):
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+class ServoNode(Node):
+    def __init__(self):
+        super().__init__('pneubot_servo')
+        self.model = RobotModel.load()
+        d = ServoConfig()
+        p = self.declare_parameter
+        p('rate_hz', 100.0, _desc('Hz, the control rate (the joint states rate)', 1.0, 1000.0, read_only=True))
+        p('controller', d.controller, _desc('pid or pole_placement'))
+        p('linearise', d.linearise, _desc('linearising element between U_des and the valves'))
+        p('feedforward', d.feedforward, _desc('feed-forward opposing tau_ex from /joint_demand effort'))
+        p('u_limit_v', self.model.valves.u_limit_v, _desc('V, control voltage saturation', 0.001, 10.0))
+        p('velocity_filter_hz', d.velocity_filter_hz, _desc('Hz, low-pass of the differentiated angle (velocity estimate)', 0.1, 49.0))
+        p('lockstep_wait_s', 0.5, _desc('s, wall time to wait for the demand stamped like the joint states (lockstep)', 0.001, 10.0))
+        for j in JOINT_NAMES:
+            g = d.pid[j]
+            p(f'pid.{j}.kp', g.kp, _desc(f'V/rad, proportional gain of {j}', 0.0, 100.0))
+            p(f'pid.{j}.ki', g.ki, _desc(f'V/(rad s), integral gain of {j}', 0.0, 1000.0))
+            p(f'pid.{j}.kd', g.kd, _desc(f'V s/rad, derivative gain of {j}', 0.0, 10.0))
+            r = d.rst[j]
+            p(f'pole_placement.{j}.a', list(r.a), _desc(f'a1, a2, ... of the identified A(z^-1) of {j}'))
+            p(f'pole_placement.{j}.b', list(r.b), _desc(f'b0, b1, ... of B(z^-1) of {j} (rad/V)'))
+            p(f'pole_placement.{j}.delay', int(r.delay), _desc(f'samples, delay of the model of {j}', 1, 20, integer=True))
+        p('pole_placement.sample_time', d.model_dt_s, _desc('s, sample time the models were identified at', 1e-4, 1.0))
+        p('pole_placement.pole_re', d.pole_re, _desc('real part of the closed-loop pole pair (z-plane)', -0.999, 0.999))
+        p('pole_placement.pole_im', d.pole_im, _desc('imaginary part of the closed-loop pole pair', 0.0, 0.999))
+        p('pole_placement.integral', d.integral, _desc('integral action (steady-state error under gravity)'))
+        p('pole_placement.antiwindup', d.antiwindup, _desc('anti-windup form of RST (state driven by the saturated output)'))
+        p('demand_filter_hz', d.demand_filter_hz, _desc('Hz, cut-off of the demand filter H (0 disables)', 0.0, 49.0))
+        p('demand_filter_order', d.demand_filter_order, _desc('order of H: 1 (paper) or 2', 1, 2, integer=True))
+        self.dt = 1.0 / self.get_parameter('rate_hz').value
+        try:
+            self.servo = Servo(self._config(), self.model)
+        except (ControlConfigError, ValueError) as exc:
+            raise ControlConfigError(f'pneubot_servo: {exc}') from exc
+        self.add_on_set_parameters_callback(self._on_set)
+        self.add_post_set_parameters_callback(self._post_set)
+
+        self.pub_cmd = self.create_publisher(ValveCommand, 'valve_command', 10)
+        self.pub_state = self.create_publisher(ServoState, 'servo/state', 10)
+        self.create_subscription(JointState, 'joint_states', self._on_joints, 10)
+        self.create_subscription(JointState, 'joint_demand', self._on_demand, 10)
+        self.create_subscription(SafetyStatus, 'safety/status', self._on_safety, LATCHED)
+        self.create_timer(0.01, self._lockstep_timeout, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.waiting_since = None
+        self.demands = {}           # stamp (sec, nanosec) -> (q_d, tau_ex, stamp_s)
+        self.latest_demand = None   # (q_d, tau_ex, stamp_s)
+        self.waiting = None         # joint states waiting for their demand (lockstep)
+        self.safety_ok = False
+        self.need_reset = True
+        self.last_q = None
+        self.hold_q = None
+        self.warned = {}
+        self.get_logger().info(f'pneubot_servo: {self.servo.cfg.controller} at {1 / self.dt:.0f} Hz, '
+                               f'linearise {self.servo.cfg.linearise}, feed-forward {self.servo.cfg.feedforward}')
+
+    # ------------------------------------------------------------------ configuration
+    def _config(self, overrides=None):
+        v = {prm.name: prm.value for prm in self._parameters.values()}
+        v.update(overrides or {})
+        pid = {j: PidGains(kp=float(v[f'pid.{j}.kp']), ki=float(v[f'pid.{j}.ki']), kd=float(v[f'pid.{j}.kd']))
+               for j in JOINT_NAMES}
+        rst = {j: RstSpec(tuple(float(x) for x in v[f'pole_placement.{j}.a']),
+                          tuple(float(x) for x in v[f'pole_placement.{j}.b']),
+                          int(v[f'pole_placement.{j}.delay'])) for j in JOINT_NAMES}
+        return ServoConfig(dt_s=self.dt, controller=str(v['controller']), pid=pid, rst=rst,
+                           model_dt_s=float(v['pole_placement.sample_time']),
+                           pole_re=float(v['pole_placement.pole_re']), pole_im=float(v['pole_placement.pole_im']),
+                           integral=bool(v['pole_placement.integral']),
+                           antiwindup=bool(v['pole_placement.antiwindup']),
+                           demand_filter_hz=float(v['demand_filter_hz']),
+                           demand_filter_order=int(v['demand_filter_order']),
+                           linearise=bool(v['linearise']), feedforward=bool(v['feedforward']),
+                           u_limit_v=float(v['u_limit_v']), velocity_filter_hz=float(v['velocity_filter_hz']))
+
+    def _on_set(self, params):
+        changes = {}
+        for prm in params:
+            val = prm.value
+            if isinstance(val, float) and not math.isfinite(val):
+                return SetParametersResult(successful=False, reason=f'{prm.name} = {val}: must be finite')
+            if prm.name == 'controller' and val not in CONTROLLERS:
+                return SetParametersResult(successful=False,
+                                           reason=f'controller = {val!r}: one of {", ".join(CONTROLLERS)}')
+            changes[prm.name] = val
+        try:
+            cfg = self._config(changes)
+            cfg.validate()
+            Servo(cfg, self.model)  # designs the controllers: refuses a model that cannot be placed
+        except (ControlConfigError, ValueError, np.linalg.LinAlgError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _post_set(self, params):
+        measured = self.last_q if self.last_q is not None else np.zeros(3)
+        self.servo.reconfigure(self._config(), measured)
+        names = ', '.join(f'{p.name}={p.value}' for p in params)
+        self.get_logger().info(f'servo reconfigured bumplessly: {names}')
+
+    # ------------------------------------------------------------------ inputs
+    def _warn(self, key, text):
+        now = self.get_clock().now().nanoseconds * 1e-9
+        if now - self.warned.get(key, -1e9) > 2.0:
+            self.warned[key] = now
+            self.get_logger().warning(text)
+
+    @staticmethod
+    def _ordered(msg, field):
+        values = getattr(msg, field)
+        if len(values) != len(msg.name):
+            return None
+        order = dict(zip(msg.name, values))
+        if any(j not in order for j in JOINT_NAMES):
+            return None
+        arr = np.array([order[j] for j in JOINT_NAMES], dtype=float)
+        return arr if np.all(np.isfinite(arr)) else None
+
+    def _on_demand(self, msg):
+        q_d = self._ordered(msg, 'position')
+        if q_d is None:
+            self._warn('demand', f'refused joint_demand: need finite positions for {", ".join(JOINT_NAMES)}')
+            return
+        tau = self._ordered(msg, 'effort') if len(msg.effort) else np.zeros(3)
+        if tau is None:
+            tau = np.zeros(3)
+        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        entry = (q_d, tau, _seconds(msg.header.stamp))
+        self.latest_demand = entry
+        self.demands[key] = entry
+        if len(self.demands) > 50:
+            for k in sorted(self.demands)[:-50]:
+                del self.demands[k]
+        if self.waiting is not None and self.waiting[0] == key:
+            _, q, stamp = self.waiting
+            self.waiting = None
+            self._control(q, stamp, entry)
+
+    def _on_joints(self, msg):
+        q = self._ordered(msg, 'position')
+        if q is None:
+            self._warn('joints', f'refused joint_states: need finite positions for {", ".join(JOINT_NAMES)}')
+            return
+        self.last_q = q
+        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        lockstep = self.get_parameter('use_sim_time').value
+        # Wait for the matching demand only when someone publishes demands.
+        if lockstep and self.count_publishers('joint_demand') > 0:
+            entry = self.demands.get(key)
+            if entry is None:
+                if self.waiting is not None:
+                    # The demand of the previous sample never came: answer it with the newest one.
+                    _, q_prev, stamp_prev = self.waiting
+                    self._control(q_prev, stamp_prev, self.latest_demand)
+                self.waiting = (key, q, msg.header.stamp)
+                self.waiting_since = self.wall.now()
+                return
+            self._control(q, msg.header.stamp, entry)
+        else:
+            self._control(q, msg.header.stamp, self.latest_demand)
+
+    def _lockstep_timeout(self):
+        # Lockstep: a demand that does not come within lockstep_wait_s is answered with the newest one
+        # (its age then tells the safety module), so the graph never hangs on a dead admittance node.
+        if self.waiting is None or self.waiting_since is None:
+            return
+        waited = (self.wall.now() - self.waiting_since).nanoseconds * 1e-9
+        if waited > self.get_parameter('lockstep_wait_s').value:
+            _, q, stamp = self.waiting
+            self.waiting = None
+            self._control(q, stamp, self.latest_demand)
+
+    def _on_safety(self, msg):
+        ok = msg.state == SafetyStatus.OK
+        if ok and not self.safety_ok:
+            self.need_reset = True
+        self.safety_ok = ok
+
+    # ------------------------------------------------------------------ the loop
+    def _control(self, q, stamp, demand):
+        stamp_s = _seconds(stamp)
+        if self.need_reset:
+            # Bumpless start: hold the measured pose from the gravity-balancing output.
+            self.servo.reset(q, self.servo.holding_feedback(q))
+            self.hold_q = q.copy()
+            self.need_reset = False
+            if self.safety_ok:
+                # Demands from before the reset were computed for the old pose: drop them.
+                self.latest_demand = None
+                self.demands.clear()
+        if demand is None:
+            q_d, tau, age = self.hold_q, np.zeros(3), 0.0
+        else:
+            q_d, tau, d_stamp = demand
+            age = max(0.0, stamp_s - d_stamp)
+        if not self.safety_ok:
+            # Latched: track the measured pose so the restart is bumpless; the safety module owns the valves.
+            q_d = q
+            tau = np.zeros(3)
+        step = self.servo.update(q, q_d, tau)
+        cmd = ValveCommand()
+        cmd.header.stamp = stamp
+        cmd.name = list(JOINT_NAMES)
+        cmd.voltage = [float(v) for v in step.output]
+        cmd.demand_age = [float(age)] * 3
+        self.pub_cmd.publish(cmd)
+        st = ServoState()
+        st.header.stamp = stamp
+        st.controller = (ServoState.CONTROLLER_PID if self.servo.cfg.controller == 'pid'
+                         else ServoState.CONTROLLER_POLE_PLACEMENT)
+        st.name = list(JOINT_NAMES)
+        st.demand = step.demand.tolist()
+        st.measured = step.measured.tolist()
+        st.error = step.error.tolist()
+        st.velocity_estimate = step.velocity_estimate.tolist()
+        st.feedback = step.feedback.tolist()
+        st.feedforward = step.feedforward.tolist()
+        st.output_unsaturated = step.output_unsaturated.tolist()
+        st.output = step.output.tolist()
+        st.demand_age = [float(age)] * 3
+        st.demand_clamped = [bool(c) for c in step.demand_clamped]
+        st.linearise_clamped = [bool(c) for c in step.linearise_clamped]
+        self.pub_state.publish(st)
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    try:
+        node = ServoNode()
+    except (ControlConfigError, ValueError) as exc:
+        print(f'pneubot_servo: {exc}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main(sys.argv))

@@ -1,0 +1,349 @@
+"""pneubot_sim: the simulated robot, with the same topics as the hardware driver (DESIGN.md).
+
+Each cycle: integrate the last period with the held valve output, sample and
+publish the sensors stamped with the sample time, then let the safety module
+decide the output for the next period from the newest valve command (so a
+command answering sample k acts from sample k+1 on, as on the real robot).
+
+Clock modes: ``realtime`` (a wall-clock timer at the control rate) and
+``lockstep`` (the sim publishes /clock and advances when the command stamped
+like the current sample arrives; a wall-clock timeout latches a stop).
+"""
+import os
+import sys
+
+import numpy as np
+import rclpy
+import yaml
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from pneubot_description.model import JOINT_NAMES, RobotModel
+from pneubot_description.paths import resource_path
+from pneubot_driver.safety import (SafetyConfig, SafetyInputs, SafetyState, SafetySupervisor,
+                                   make_float_voltage, samples_fresh)
+from pneubot_msgs.msg import SafetyStatus, ValveCommand, ValveState
+from pneubot_sim.patient import Patient, PatientConfig
+from pneubot_sim.plant import Plant, SimConfigError, load_plant_config
+
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def _stamp(t_s):
+    ns = int(round(t_s * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def _seconds(stamp):
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def _desc(text, lo=None, hi=None, read_only=False, integer=False):
+    d = ParameterDescriptor(description=text, read_only=read_only)
+    if lo is not None:
+        if integer:
+            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+    return d
+
+
+class SimNode(Node):
+    def __init__(self):
+        super().__init__('pneubot_sim')
+        p = self.declare_parameter
+        p('clock_mode', 'realtime', _desc('realtime (wall-clock timer) or lockstep (/clock, waits for each command)', read_only=True))
+        p('sim_config_file', resource_path('config', 'sim.yaml'), _desc('plant parameters (config/sim.yaml)', read_only=True))
+        p('safety_config_file', resource_path('config', 'safety.yaml'), _desc('safety defaults (config/safety.yaml)', read_only=True))
+        p('seed', 0, _desc('seed of the sensor noise', 0, 2**31 - 1, read_only=True, integer=True))
+        p('lockstep_timeout_s', 1.0, _desc('s, wall-clock wait for a command in lockstep before a protective stop', 0.05, 60.0))
+        p('crosstalk_enabled', True, _desc('force-sensor cross-talk from the moment at the sensor (the paper\'s main error source)', read_only=True))
+        p('patient.kind', 'none', _desc('scripted patient force: none, constant, circle, steps', read_only=True))
+        p('patient.amplitude_n', 8.0, _desc('N, amplitude of the circular push', 0.0, 100.0, read_only=True))
+        p('patient.frequency_hz', 0.5, _desc('Hz, frequency of the circular push', 0.0, 20.0, read_only=True))
+        p('patient.force_x_n', 0.0, _desc('N, constant force along task x', -100.0, 100.0, read_only=True))
+        p('patient.force_y_n', 0.0, _desc('N, constant force along task y', -100.0, 100.0, read_only=True))
+        p('patient.start_s', 0.0, _desc('s, simulated time the scripted force starts', 0.0, 1e6, read_only=True))
+        p('inject_sensor_gap_s', 0.0, _desc('s, set to silence the sensors for this long (fault injection)', 0.0, 60.0))
+        try:
+            safety_file = yaml.safe_load(open(self.get_parameter('safety_config_file').value, encoding='utf-8'))
+            base = SafetyConfig.from_dict(safety_file or {})
+        except (OSError, ValueError) as exc:
+            raise SimConfigError(f'safety config: {exc}') from exc
+        p('timeouts.command', base.command_timeout_s, _desc('s, no valve command this long latches a stop', 0.001, 1.0, read_only=True))
+        p('timeouts.demand', base.demand_timeout_s, _desc('s, a command built on an older joint demand latches a stop', 0.001, 1.0, read_only=True))
+        p('timeouts.sensor', base.sensor_timeout_s, _desc('s, own sensors silent this long latch a stop', 0.001, 1.0, read_only=True))
+        p('timeouts.late_cycles', base.late_cycles, _desc('late cycles in a row that latch a stop', 1, 1000, read_only=True, integer=True))
+        p('limits.force', base.force_limit_n, _desc('N, measured force ceiling', 1.0, 500.0, read_only=True))
+        p('limits.stop_time', base.stop_time_s, _desc('s, ramp time into the safe state', 0.001, 2.0, read_only=True))
+        gp = lambda n: self.get_parameter(n).value  # noqa: E731
+        base.command_timeout_s = gp('timeouts.command')
+        base.demand_timeout_s = gp('timeouts.demand')
+        base.sensor_timeout_s = gp('timeouts.sensor')
+        base.late_cycles = gp('timeouts.late_cycles')
+        base.force_limit_n = gp('limits.force')
+        base.stop_time_s = gp('limits.stop_time')
+        base.validate()
+
+        self.model = RobotModel.load()
+        cfg = load_plant_config(gp('sim_config_file'), {'crosstalk_enabled': gp('crosstalk_enabled')})
+        self.plant = Plant(cfg, self.model, seed=gp('seed'))
+        self.patient = Patient(PatientConfig(
+            kind=gp('patient.kind'), amplitude_n=gp('patient.amplitude_n'),
+            frequency_hz=gp('patient.frequency_hz'),
+            force_xy_n=(gp('patient.force_x_n'), gp('patient.force_y_n')), start_s=gp('patient.start_s')))
+        self.dt = 1.0 / cfg.control_rate_hz
+        self.lockstep = gp('clock_mode') == 'lockstep'
+        if gp('clock_mode') not in ('realtime', 'lockstep'):
+            raise SimConfigError(f'clock_mode = {gp("clock_mode")!r}: realtime or lockstep')
+        self.safety = SafetySupervisor(
+            base, list(JOINT_NAMES),
+            make_float_voltage(self.model.balance_voltage, base.damping_v_per_rad_s),
+            on_transition=self._on_transition)
+        self.wall = Clock(clock_type=ClockType.STEADY_TIME)
+
+        self.pub_joints = self.create_publisher(JointState, 'joint_states', 10)
+        self.pub_wrench = self.create_publisher(WrenchStamped, 'ft_sensor/wrench', 10)
+        self.pub_valve = self.create_publisher(ValveState, 'valve_state', 10)
+        self.pub_truth = self.create_publisher(JointState, 'sim/ground_truth', 10)
+        self.pub_status = self.create_publisher(SafetyStatus, 'safety/status', LATCHED)
+        self.pub_desc = self.create_publisher(String, 'robot_description', LATCHED)
+        with open(self.model.urdf_path, encoding='utf-8') as f:
+            self.pub_desc.publish(String(data=f.read()))
+        self.pub_clock = self.create_publisher(ClockMsg, '/clock', 10) if self.lockstep else None
+        self.create_subscription(ValveCommand, 'valve_command', self._on_command, 10)
+        self.create_subscription(WrenchStamped, 'sim/patient_wrench', self._on_patient_wrench, 10)
+        self.create_service(Trigger, 'safety/stop', self._srv_stop)
+        self.create_service(Trigger, 'safety/reset', self._srv_reset)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._post_set_parameters)
+
+        self.f_topic = np.zeros(3)
+        self.u_hold = self.plant.u_applied.copy()
+        self.commanded = self.u_hold.copy()
+        self.t_sim = 0.0
+        self.k_sim = 0
+        self.gap_until = -1.0
+        self.last_sample_t = None
+        self.prev_q = None
+        self.qd_est = np.zeros(3)
+        self.saturation_count = 0
+        self.refused_count = 0
+        self.last_warn = {}
+        self.last_output = None
+        self._publish_status(SafetyState.NOT_STARTED, 'not started', 'pneubot_sim')
+        if self.lockstep:
+            self.pending_stamp = None
+            self.wait_since = self.wall.now()
+            self._publish_sample()
+            self.create_timer(0.02, self._lockstep_watchdog, clock=self.wall)
+        else:
+            self.create_timer(self.dt, self._tick)
+        self.get_logger().info(
+            f'pneubot_sim {gp("clock_mode")} at {cfg.control_rate_hz:.0f} Hz (physics '
+            f'{cfg.physics_rate_hz:.0f} Hz), patient {gp("patient.kind")}, cross-talk '
+            f'{"on" if cfg.crosstalk_enabled else "off"}')
+
+    # ------------------------------------------------------------------ time
+    def _now(self):
+        """Seconds on the control clock: ROS time in realtime, simulated time in lockstep."""
+        if self.lockstep:
+            return self.t_sim
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    # ------------------------------------------------------------------ the cycle
+    def _tick(self):
+        now = self._now()
+        late = self.last_output is not None and now - self.last_output > 1.5 * self.dt
+        self.last_output = now
+        self._cycle(now, late)
+
+    def _cycle(self, now, late=False):
+        # 1. the last period, with the output the safety module chose for it
+        f_task = self.patient.force(self.plant.t, self.plant.end_point(), self.plant.end_point_velocity())
+        f_task = f_task + self.f_topic
+        self.plant.step_control(self.u_hold, f_task if f_task.any() else None)
+        if self.lockstep:
+            self.k_sim += 1
+            self.t_sim = self.k_sim * self.dt
+            now = self.t_sim
+        # 2. the sensors
+        sample = self._publish_sample(now)
+        # 3. the safety module decides the next period's output
+        q = None if sample is None else sample.q_meas
+        fresh = samples_fresh(now, [self.last_sample_t], self.safety.config.sensor_timeout_s)
+        endpoint = None if q is None else self.model.fk_planar(q[1], q[2])
+        force = 0.0 if sample is None else float(np.linalg.norm(sample.force_sensor))
+        out = self.safety.step(SafetyInputs(now_s=now, q=q if q is not None else self.prev_q,
+                                            qd_est=self.qd_est, endpoint_xy=endpoint if endpoint is not None else (
+                                                self.model.fk_planar(self.prev_q[1], self.prev_q[2])
+                                                if self.prev_q is not None else None),
+                                            force_n=force, sensors_fresh=fresh, late=late))
+        self.u_hold = np.asarray(out.u, dtype=float)
+        self.saturation_count = int(out.counts.get('clamped', 0))
+        self.refused_count = int(out.counts.get('refused', 0)) + int(out.counts.get('duplicates', 0))
+        self._publish_valve_state(now, out)
+
+    def _publish_sample(self, now=None):
+        now = self._now() if now is None else now
+        if self.lockstep:
+            self.pub_clock.publish(ClockMsg(clock=_stamp(now)))
+        if now < self.gap_until:
+            return None
+        s = self.plant.sample()
+        stamp = _stamp(now)
+        if self.prev_q is not None:
+            self.qd_est = 0.7 * self.qd_est + 0.3 * (s.q_meas - self.prev_q) / self.dt
+        self.prev_q = s.q_meas.copy()
+        self.last_sample_t = now
+        js = JointState()
+        js.header.stamp = stamp
+        js.name = list(JOINT_NAMES)
+        js.position = s.q_meas.tolist()
+        self.pub_joints.publish(js)
+        w = WrenchStamped()
+        w.header.stamp = stamp
+        w.header.frame_id = 'ft_sensor'
+        w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = (float(v) for v in s.force_sensor)
+        self.pub_wrench.publish(w)
+        gt = JointState()
+        gt.header.stamp = stamp
+        gt.name = list(JOINT_NAMES)
+        gt.position = s.q_true.tolist()
+        gt.velocity = s.qd_true.tolist()
+        self.pub_truth.publish(gt)
+        if self.lockstep:
+            self.pending_stamp = (stamp.sec, stamp.nanosec)
+            self.wait_since = self.wall.now()
+        return s
+
+    def _publish_valve_state(self, now, out):
+        vs = ValveState()
+        vs.header.stamp = _stamp(now)
+        vs.name = list(JOINT_NAMES)
+        vs.commanded = [float(v) for v in self.commanded]
+        vs.applied = [float(v) for v in out.u]
+        vs.pressure_1 = self.plant.p1.tolist()
+        vs.pressure_2 = self.plant.p2.tolist()
+        vs.saturated = [bool(c) for c in out.clamped]
+        vs.saturation_count = self.saturation_count
+        vs.refused_count = self.refused_count
+        self.pub_valve.publish(vs)
+
+    # ------------------------------------------------------------------ lockstep
+    def _lockstep_watchdog(self):
+        waited = (self.wall.now() - self.wait_since).nanoseconds * 1e-9
+        if waited > self.get_parameter('lockstep_timeout_s').value:
+            if self.safety.state == SafetyState.OK:
+                self.safety.stop(f'no valve command for sample {self.t_sim:.2f} s within '
+                                 f'{waited:.2f} s (lockstep)', 'pneubot_sim', now_s=self.t_sim)
+            self._cycle(self.t_sim)  # keep the plant and the clock going toward the safe state
+
+    # ------------------------------------------------------------------ inputs
+    def _warn(self, key, text):
+        now = self.wall.now().nanoseconds * 1e-9
+        if now - self.last_warn.get(key, -1e9) > 2.0:
+            self.last_warn[key] = now
+            self.get_logger().warning(text)
+
+    def _on_command(self, msg):
+        stamp_s = _seconds(msg.header.stamp)
+        now = self._now()
+        n = len(msg.name)
+        if len(msg.voltage) != n or len(msg.demand_age) not in (0, n):
+            verdict_reason = (f'valve_command: {n} names, {len(msg.voltage)} voltages, '
+                              f'{len(msg.demand_age)} demand ages; expected one of each per joint')
+            self.refused_count += 1
+            self._warn('shape', f'refused {verdict_reason}')
+            return
+        ages = list(msg.demand_age) if msg.demand_age else [0.0] * n
+        verdict = self.safety.on_command(now, stamp_s, list(msg.voltage), max(ages) if ages else 0.0,
+                                         list(msg.name))
+        if not verdict.accepted:
+            self._warn(verdict.reason.split(':')[0], f'refused valve_command: {verdict.reason}')
+        else:
+            order = {name: i for i, name in enumerate(msg.name)}
+            self.commanded = np.array([msg.voltage[order[j]] for j in JOINT_NAMES])
+        if self.lockstep and self.pending_stamp == (msg.header.stamp.sec, msg.header.stamp.nanosec):
+            self.pending_stamp = None
+            self._cycle(self.t_sim)
+
+    def _on_patient_wrench(self, msg):
+        f = np.array([msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z])
+        if not np.all(np.isfinite(f)) or np.any(np.abs(f) > 200.0):
+            self._warn('patient', f'refused sim/patient_wrench {f.tolist()} N: finite, |F| <= 200 N per axis')
+            return
+        if msg.header.frame_id not in ('', 'task'):
+            self._warn('patient_frame', f'refused sim/patient_wrench in frame {msg.header.frame_id!r}: use task')
+            return
+        self.f_topic = f
+
+    # ------------------------------------------------------------------ safety
+    def _on_transition(self, tr):
+        self._publish_status(tr.new, tr.reason, tr.source or 'pneubot_sim')
+        text = f'safety: {tr.old.name} -> {tr.new.name}: {tr.reason}'
+        if tr.new == SafetyState.OK:
+            self.get_logger().info(text)
+        else:
+            self.get_logger().warning(text)
+
+    def _publish_status(self, state, reason, source):
+        msg = SafetyStatus(state=int(state), reason=reason, source=source)
+        msg.header.stamp = _stamp(self._now())
+        self.pub_status.publish(msg)
+
+    def _srv_stop(self, _req, res):
+        self.safety.stop('stop requested (/safety/stop)', 'service', now_s=self._now())
+        res.success, res.message = True, 'protective stop latched'
+        return res
+
+    def _srv_reset(self, _req, res):
+        ok, message = self.safety.reset(self._now())
+        res.success, res.message = bool(ok), message
+        return res
+
+    # ------------------------------------------------------------------ parameters
+    def _on_set_parameters(self, params):
+        for prm in params:
+            if prm.name == 'inject_sensor_gap_s' and not (0.0 <= float(prm.value) <= 60.0):
+                return SetParametersResult(successful=False,
+                                           reason=f'inject_sensor_gap_s = {prm.value} s: allowed [0, 60]')
+        return SetParametersResult(successful=True)
+
+    def _post_set_parameters(self, params):
+        for prm in params:
+            if prm.name == 'inject_sensor_gap_s' and prm.value > 0:
+                self.gap_until = self._now() + float(prm.value)
+                self.get_logger().warning(f'fault injection: sensors silent for {prm.value:.3f} s')
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    try:
+        node = SimNode()
+    except (SimConfigError, ValueError) as exc:
+        print(f'pneubot_sim: {exc}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main(sys.argv))
