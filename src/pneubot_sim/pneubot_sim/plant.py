@@ -99,17 +99,18 @@ class PlantConfig:
         rng('pot_resolution_rad', 0.0, 0.1, 'rad')
         rng('force_noise_n', 0.0, 20.0, 'N')
         rng('handle_offset_m', 0.0, 0.5, 'm')
-        for name in ('flow_damping_n_s_per_m', 'viscous_n_s_per_m', 'coulomb_n'):
+        for name, unit in (('flow_damping_n_s_per_m', 'N·s/m'), ('viscous_n_s_per_m', 'N·s/m'),
+                           ('coulomb_n', 'N')):
             arr = _per_joint(getattr(self, name), name)
             if not np.all(np.isfinite(arr)) or np.any(arr < 0) or np.any(arr > 1e5):
-                raise SimConfigError(f'{name} = {arr.tolist()}: each must be in [0, 1e5]')
+                raise SimConfigError(f'{name} = {arr.tolist()} {unit}: each must be in [0, 1e5]')
         bias = np.asarray(self.force_bias_n, dtype=float)
         if bias.shape != (3,) or not np.all(np.isfinite(bias)) or np.any(np.abs(bias) > 50):
             raise SimConfigError(f'force_bias_n = {self.force_bias_n!r} N: three values in [-50, 50]')
         xt = np.asarray(self.crosstalk, dtype=float)
         if xt.shape not in ((2, 3), (3, 3)) or not np.all(np.isfinite(xt)) or np.any(np.abs(xt) > 50):
             raise SimConfigError(f'crosstalk: a 2x3 (or 3x3) matrix of N per N·m in [-50, 50], '
-                                 f'got shape {xt.shape}')
+                                 f'got {self.crosstalk!r} (shape {xt.shape})')
         q0 = np.asarray(self.initial_q, dtype=float)
         if q0.shape != (3,) or not np.all(np.isfinite(q0)):
             raise SimConfigError(f'initial_q = {self.initial_q!r} rad: three finite angles')

@@ -139,6 +139,7 @@ class SimNode(Node):
         self.qd_est = np.zeros(3)
         self.saturation_count = 0
         self.refused_count = 0
+        self.shape_refused = 0  # malformed commands refused here, before the safety module
         self.last_warn = {}
         self.last_output = None
         self._publish_status(SafetyState.NOT_STARTED, 'not started', 'pneubot_sim')
@@ -191,7 +192,8 @@ class SimNode(Node):
                                             force_n=force, sensors_fresh=fresh, late=late))
         self.u_hold = np.asarray(out.u, dtype=float)
         self.saturation_count = int(out.counts.get('clamped', 0))
-        self.refused_count = int(out.counts.get('refused', 0)) + int(out.counts.get('duplicates', 0))
+        self.refused_count = (self.shape_refused + int(out.counts.get('refused', 0))
+                              + int(out.counts.get('duplicates', 0)))
         self._publish_valve_state(now, out)
 
     def _publish_sample(self, now=None):
@@ -263,12 +265,13 @@ class SimNode(Node):
         if len(msg.voltage) != n or len(msg.demand_age) not in (0, n):
             verdict_reason = (f'valve_command: {n} names, {len(msg.voltage)} voltages, '
                               f'{len(msg.demand_age)} demand ages; expected one of each per joint')
+            self.shape_refused += 1
             self.refused_count += 1
             self._warn('shape', f'refused {verdict_reason}')
             return
-        ages = list(msg.demand_age) if msg.demand_age else [0.0] * n
-        verdict = self.safety.on_command(now, stamp_s, list(msg.voltage), max(ages) if ages else 0.0,
-                                         list(msg.name))
+        # The oldest joint demand governs; np.max (unlike max) lets a NaN age through to the check.
+        age = float(np.max(msg.demand_age)) if len(msg.demand_age) else 0.0
+        verdict = self.safety.on_command(now, stamp_s, list(msg.voltage), age, list(msg.name))
         if not verdict.accepted:
             self._warn(verdict.reason.split(':')[0], f'refused valve_command: {verdict.reason}')
         else:

@@ -1,0 +1,190 @@
+"""pneubot_trajectory: publishes the therapy reference from a trajectory description (YAML).
+
+Idle until ``therapy/start``: nothing is published, so the admittance node holds.
+A start approaches the trajectory's first point from the measured end-point
+(minimum jerk, never a jump), then plays it at the control rate; ``therapy/stop``
+decelerates smoothly and holds.  A protective stop (``safety/status`` leaving
+OK) makes it idle again: after the reset the admittance re-anchors at the
+measured end-point and the trajectory waits for the next start.
+
+Stamps: the node clock at each tick (wall time; with use_sim_time the sim's
+/clock, which the timer then follows).
+"""
+import os
+import sys
+
+import rclpy
+from geometry_msgs.msg import PointStamped
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from pneubot_admittance.errors import TrajectoryError
+from pneubot_admittance.mapping import TaskMapping
+from pneubot_admittance.trajectory import Trajectory, TrajectoryPlayer, load_trajectory
+from pneubot_description.errors import ModelConfigError
+from pneubot_description.model import JOINT_NAMES, RobotModel
+from pneubot_description.paths import resource_path
+from pneubot_msgs.msg import SafetyStatus
+
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+STATE_NAMES = {SafetyStatus.NOT_STARTED: 'NOT_STARTED', SafetyStatus.OK: 'OK',
+               SafetyStatus.PROTECTIVE_STOP: 'PROTECTIVE_STOP'}
+
+
+def _desc(text, lo=None, hi=None, read_only=True, integer=False):
+    d = ParameterDescriptor(description=text, read_only=read_only)
+    if lo is not None and integer:
+        d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+    elif lo is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+    return d
+
+
+def trajectory_path(name):
+    """A path as given; a bare file name is looked up in config/trajectories/."""
+    if os.path.basename(name) == name and not os.path.isfile(name):
+        return resource_path('config', 'trajectories', name)
+    return name
+
+
+class TrajectoryNode(Node):
+    def __init__(self):
+        super().__init__('pneubot_trajectory')
+        p = self.declare_parameter
+        gp = lambda n: self.get_parameter(n).value  # noqa: E731
+        p('rate_hz', 100.0, _desc('Hz, reference publication rate (the control rate)', 1.0, 1000.0))
+        p('trajectory_file', 'extend_retract.yaml',
+          _desc('trajectory YAML: a path, or a file name in config/trajectories/'))
+        p('repetitions', 0, _desc('times the segments are played; 0 = as the file says', 0, 10000, integer=True))
+        p('approach_speed_mps', 0.05, _desc('m/s, peak speed of the approach to the first point', 0.005, 0.5))
+        p('stop_time_s', 0.5, _desc('s, deceleration time of therapy/stop', 0.05, 10.0))
+        self.dt = 1.0 / gp('rate_hz')
+        self.model = RobotModel.load()
+        self.mapping = TaskMapping(self.model)
+        path = trajectory_path(gp('trajectory_file'))
+        traj = load_trajectory(path, reachable=self.mapping.is_reachable)
+        if gp('repetitions') > 0:
+            traj = Trajectory(traj.segments, repetitions=gp('repetitions'),
+                              start_xy=traj.start_xy, names=traj.names)
+        self.trajectory = traj
+        self.path = path
+        self.player = self._new_player()
+        self.endpoint = None          # measured end-point (task x, y), m
+        self.safety_state = None
+        self.last_t = None
+
+        self.pub = self.create_publisher(PointStamped, 'therapy/reference', 10)
+        self.create_subscription(JointState, 'joint_states', self._on_joint_states, 10)
+        self.create_subscription(SafetyStatus, 'safety/status', self._on_safety_status, LATCHED)
+        self.create_service(Trigger, 'therapy/start', self._srv_start)
+        self.create_service(Trigger, 'therapy/stop', self._srv_stop)
+        self.create_timer(self.dt, self._tick)
+        self.get_logger().info(
+            f'pneubot_trajectory: {path} ({len(traj.segments)} segments x {traj.repetitions}, '
+            f'{traj.duration_s:.1f} s) at {gp("rate_hz"):g} Hz; idle until therapy/start')
+
+    def _new_player(self):
+        gp = lambda n: self.get_parameter(n).value  # noqa: E731
+        return TrajectoryPlayer(self.trajectory, self.dt, approach_speed_mps=gp('approach_speed_mps'),
+                                stop_time_s=gp('stop_time_s'), reachable=self.mapping.is_reachable)
+
+    def _now_s(self):
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    # ------------------------------------------------------------------ inputs
+    def _on_joint_states(self, msg):
+        try:
+            q = [msg.position[msg.name.index(j)] for j in JOINT_NAMES]
+            self.endpoint = self.model.fk(q)
+        except (ValueError, IndexError):
+            self.get_logger().warning(f'joint_states: names {list(msg.name)} with {len(msg.position)} '
+                                      f'positions; need {list(JOINT_NAMES)}', throttle_duration_sec=2.0)
+
+    def _on_safety_status(self, msg):
+        was_ok = self.safety_state == SafetyStatus.OK
+        self.safety_state = msg.state
+        if was_ok and msg.state != SafetyStatus.OK and self.player.phase != 'idle':
+            self.player = self._new_player()
+            self.get_logger().warning(f'safety {STATE_NAMES.get(msg.state, msg.state)} ({msg.reason}): '
+                                      'trajectory idle until the next therapy/start')
+
+    # ------------------------------------------------------------------ the tick
+    def _tick(self):
+        now = self.get_clock().now()
+        t = now.nanoseconds * 1e-9
+        if self.player.phase == 'idle' or (self.last_t is not None and t < self.last_t):
+            return                      # idle, or the (sim) clock went back: publish nothing
+        self.last_t = t
+        xy, _, _ = self.player.sample(t)
+        if xy is None:
+            return
+        msg = PointStamped()
+        msg.header.stamp = now.to_msg()
+        msg.header.frame_id = 'task'
+        msg.point.x, msg.point.y = float(xy[0]), float(xy[1])
+        self.pub.publish(msg)
+
+    # ------------------------------------------------------------------ services
+    def _srv_start(self, _req, res):
+        res.success = False
+        if self.endpoint is None:
+            res.message = 'not started: no joint_states yet, the current end-point is unknown'
+        elif self.safety_state is not None and self.safety_state != SafetyStatus.OK:
+            res.message = (f'not started: safety status is '
+                           f'{STATE_NAMES.get(self.safety_state, self.safety_state)}; reset it first')
+        else:
+            t = self._now_s()
+            try:
+                started = self.player.start(self.endpoint, t)
+            except TrajectoryError as err:
+                res.message = f'not started: {err}'
+            else:
+                if not started:
+                    res.message = f'not started: already {self.player.phase}'
+                else:
+                    a = self.player.anchor_xy
+                    self.last_t = t
+                    res.success = True
+                    res.message = (f'started: {self.player.approach_duration_s:.2f} s approach from '
+                                   f'({self.endpoint[0]:.3f}, {self.endpoint[1]:.3f}) m to ({a[0]:.3f}, '
+                                   f'{a[1]:.3f}) m, then {self.trajectory.duration_s:.1f} s of {self.path}')
+        (self.get_logger().info if res.success else self.get_logger().warning)(f'therapy/start: {res.message}')
+        return res
+
+    def _srv_stop(self, _req, res):
+        phase = self.player.phase
+        if self.player.stop(self._now_s()):
+            res.message = f'stopping over {self.player.stop_time_s:.2f} s, then holding'
+        else:
+            res.message = f'nothing to stop: {phase}'
+        res.success = True
+        self.get_logger().info(f'therapy/stop: {res.message}')
+        return res
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    try:
+        node = TrajectoryNode()
+    except (TrajectoryError, ModelConfigError, FileNotFoundError, InvalidParameterValueException) as exc:
+        rclpy.logging.get_logger('pneubot_trajectory').fatal(f'cannot start: {exc}')
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main(sys.argv))

@@ -1,0 +1,61 @@
+"""./pneubot identify: excite a joint of the simulator with a PRBS and fit the paper's ARX model."""
+import argparse
+import os
+import sys
+
+import numpy as np
+
+PAPER = {'a': (-1.76, 0.76), 'b': (0.0845,)}
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog='pneubot identify', description=__doc__)
+    p.add_argument('--joint', default='joint3', choices=['joint1', 'joint2', 'joint3'])
+    p.add_argument('--amplitude', type=float, default=0.04, help='V, PRBS amplitude on the linearised input')
+    p.add_argument('--duration', type=float, default=20.0, help='s of simulated excitation')
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--na', type=int, default=2)
+    p.add_argument('--nb', type=int, default=1)
+    p.add_argument('--delay', type=int, default=2, help='samples')
+    p.add_argument('--plot', default='identify.png', help='PNG of measured vs predicted ("" for none)')
+    args = p.parse_args(sys.argv[1:] if argv is None else argv)
+    if not (0.0 < args.amplitude <= 0.12):
+        p.error(f'--amplitude {args.amplitude} V: allowed (0, 0.12] (the valve range)')
+    if not (1.0 <= args.duration <= 600.0):
+        p.error(f'--duration {args.duration} s: allowed [1, 600]')
+    from pneubot_control.experiments import identify_joint
+    print(f'identify: {args.joint}, PRBS ±{args.amplitude} V for {args.duration:g} s (simulated) ...', flush=True)
+    res = identify_joint(args.joint, args.amplitude, args.duration, args.seed, args.na, args.nb, args.delay)
+    m = res.model
+    print(f'A(z^-1) = 1 ' + ' '.join(f'{c:+.4f} z^-{i + 1}' for i, c in enumerate(m.a)))
+    print(f'B(z^-1) = ' + ' '.join(f'{c:+.4f} z^-{i}' for i, c in enumerate(m.b)) + f'   delay {m.delay} samples')
+    print(f'normalised prediction error {m.npe:.4f}')
+    if args.joint == 'joint3' and args.na == 2 and args.nb == 1 and args.delay == 2:
+        print(f'paper Eq. (1): a1 {PAPER["a"][0]}, a2 {PAPER["a"][1]}, b {PAPER["b"][0]}; '
+              f'here a1 {m.a[0]:+.4f}, a2 {m.a[1]:+.4f}, b {m.b[0]:.4f} '
+              f'({100 * (m.b[0] / PAPER["b"][0] - 1):+.1f} %)')
+    print('servo.yaml: pole_placement.%s: {a: [%s], b: [%s], delay: %d}' % (
+        args.joint, ', '.join(f'{c:.4f}' for c in m.a), ', '.join(f'{c:.4f}' for c in m.b), m.delay))
+    if args.plot:
+        import matplotlib
+        matplotlib.use('Agg')
+        import matplotlib.pyplot as plt
+        fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+        ax1.plot(res.t, res.theta, label='measured')
+        ax1.plot(res.t, res.predicted, '--', label='one-step prediction')
+        ax1.set_ylabel(f'{args.joint} angle (rad)')
+        ax1.legend()
+        ax1.grid(True, alpha=0.3)
+        ax2.step(res.t, res.u_des, where='post', lw=0.7)
+        ax2.set_ylabel('u_des (V)')
+        ax2.set_xlabel('time (s)')
+        ax2.grid(True, alpha=0.3)
+        fig.suptitle(f'identification of {args.joint}: npe {m.npe:.4f}')
+        fig.tight_layout()
+        fig.savefig(args.plot, dpi=100)
+        print(f'plot: {os.path.abspath(args.plot)}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

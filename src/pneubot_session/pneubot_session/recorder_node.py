@@ -1,0 +1,282 @@
+"""pneubot_recorder: record every topic of the graph into a session folder of rosbag2 splits.
+
+Discovery polls the graph on a timer; each new topic with a publisher gets a raw
+(serialised) subscription whose QoS matches its publishers, and its CDR bytes
+go to the SessionWriter's queue (file I/O happens on the writer's thread).
+Services ``recorder/start`` and ``recorder/stop`` (std_srvs/Trigger); SIGINT
+and SIGTERM close the current split cleanly.
+"""
+import functools
+import importlib
+import os
+import re
+import sys
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
+
+from pneubot_session.bagwriter import (
+    STORAGES, BagWriterError, SessionWriter, TopicQos, TypeRegistry, match_offered_qos)
+from pneubot_session.sessionmeta import (
+    SessionMeta, SessionMetaError, split_dirs, utc_iso, utc_stamp)
+
+_MODES = ('auto', 'sim', 'hardware')
+
+
+def _enum_name(value):
+    return value.name.lower() if hasattr(value, 'name') else str(value).lower()
+
+
+def _duration_ns(value):
+    return min(int(value.nanoseconds), 2**63 - 1) if value is not None else 0
+
+
+def offered_qos(profile):
+    """A publisher's rclpy QoSProfile as the TopicQos rosbag2 records."""
+    return TopicQos(reliability=_enum_name(profile.reliability), durability=_enum_name(profile.durability),
+                    history=_enum_name(profile.history), depth=int(profile.depth),
+                    deadline_ns=_duration_ns(profile.deadline), lifespan_ns=_duration_ns(profile.lifespan),
+                    liveliness=_enum_name(profile.liveliness),
+                    liveliness_lease_ns=_duration_ns(profile.liveliness_lease_duration),
+                    avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+
+
+def subscription_profile(qos):
+    """The rclpy QoSProfile of a TopicQos made by match_offered_qos."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=qos.depth,
+        reliability=(ReliabilityPolicy.BEST_EFFORT if qos.reliability == 'best_effort'
+                     else ReliabilityPolicy.RELIABLE),
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if qos.durability == 'transient_local'
+                    else DurabilityPolicy.VOLATILE))
+
+
+def message_class(msgtype):
+    """The Python class of ``pkg/msg/Name``, or None when it is not installed."""
+    try:
+        pkg, kind, name = msgtype.split('/')
+        return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+    except (ValueError, ImportError, AttributeError):
+        return None
+
+
+class RecorderNode(Node):
+    """Records the graph; the writing is SessionWriter's, the node only discovers and forwards."""
+
+    def __init__(self):
+        super().__init__('pneubot_recorder')
+        # name, default, description (with unit), (low, high) or None; all read-only.
+        p = {}
+        for name, default, text, limits in (
+                ('out_dir', '', 'session folder; empty: sessions/<UTC date-time> in the working directory',
+                 None),
+                ('split_s', 60.0, 'length of one bag split, s', (0.1, 86400.0)),
+                ('storage', 'mcap', 'rosbag2 storage plugin: mcap or sqlite3', None),
+                ('patient_id', '', 'pseudonymous patient id, e.g. P0042 (no names: see sessionmeta)', None),
+                ('preset', '', 'impedance preset of the session, e.g. test1', None),
+                ('trajectory', '', 'therapy trajectory of the session, e.g. extend_retract', None),
+                ('mode', 'auto', 'sim, hardware, or auto (from the nodes in the graph)', None),
+                ('autostart', True, 'start recording at once (else on recorder/start)', None),
+                ('exclude', Parameter.Type.STRING_ARRAY,
+                 'regular expressions; a topic whose full name matches one is not recorded', None),
+                ('include_hidden', False, 'also record hidden topics (a name part starting with _)', None),
+                ('discovery_period_s', 0.5, 'graph polling period for new topics, s', (0.02, 60.0)),
+                ('flush_s', 1.0, 'the open split is flushed to disk this often, s (0: per 1 MiB chunk)',
+                 (0.0, 3600.0)),
+                ('queue_depth', 100, 'subscription history depth per topic, messages', (1, 10000))):
+            descriptor = ParameterDescriptor(description=text, read_only=True)
+            if isinstance(default, float):
+                descriptor.floating_point_range = [FloatingPointRange(from_value=limits[0], to_value=limits[1])]
+            elif limits is not None:
+                descriptor.integer_range = [IntegerRange(from_value=limits[0], to_value=limits[1], step=1)]
+            p[name] = self.declare_parameter(name, default, descriptor).value
+        p['exclude'] = p['exclude'] or []   # declared by type only: None until given
+        if p['storage'] not in STORAGES:
+            raise BagWriterError(f'storage = {p["storage"]!r} is not one of {", ".join(STORAGES)}')
+        if p['mode'] not in _MODES:
+            raise SessionMetaError(f'mode = {p["mode"]!r} is not one of {", ".join(_MODES)}')
+        # Validates patient id, preset and trajectory now, not at the first recorder/start.
+        self._meta = SessionMeta(patient_id=p['patient_id'] or None, preset=p['preset'],
+                                 trajectory=p['trajectory'],
+                                 mode=p['mode'] if p['mode'] != 'auto' else 'unknown',
+                                 storage=p['storage'], split_s=float(p['split_s']))
+        self._p = p
+        try:
+            self._exclude = [re.compile(x) for x in p['exclude'] if x]
+        except re.error as err:
+            raise BagWriterError(f'exclude = {p["exclude"]!r}: not a regular expression ({err})') from None
+        self._out_dir = p['out_dir'] or os.path.join('sessions', utc_stamp())
+        self._types = TypeRegistry()
+        self._writer = None
+        self._subs = {}
+        self._skipped = {}
+        self._error_logged = False
+        self._timer = self.create_timer(p['discovery_period_s'], self._discover)
+        self.create_service(Trigger, 'recorder/start', self._on_start)
+        self.create_service(Trigger, 'recorder/stop', self._on_stop)
+        if p['autostart']:
+            self.start_recording()
+
+    # ------------------------------------------------------------------ recording
+    @property
+    def recording(self):
+        return self._writer is not None
+
+    def start_recording(self):
+        """Open the session writer (continuing the split numbering in out_dir) and discover."""
+        p = self._p
+        self._writer = SessionWriter(self._out_dir, split_s=p['split_s'], storage=p['storage'],
+                                     types=self._types, flush_s=p['flush_s'],
+                                     clock=lambda: self.get_clock().now().nanoseconds)
+        if self._meta.start is None:
+            self._meta.start = utc_iso()   # wall clock; the bags are stamped by the node's clock
+            self._meta.sim_time = bool(self.get_parameter('use_sim_time').value)
+        self._meta.end = None
+        self._meta.closed_cleanly = False
+        self._meta.write(self._out_dir)
+        self.get_logger().info(f'recording to {self._out_dir} ({p["storage"]}, splits of {p["split_s"]:g} s)')
+        self._discover()
+
+    def stop_recording(self):
+        """Unsubscribe, close the writer (the current split gets its metadata) and report the counts."""
+        if self._writer is None:
+            return None
+        for sub in self._subs.values():
+            self.destroy_subscription(sub)
+        self._subs.clear()
+        self._skipped.clear()
+        writer, self._writer = self._writer, None
+        report = writer.close()
+        meta = self._meta
+        meta.end = utc_iso()
+        meta.closed_cleanly = report.error is None
+        meta.splits = [d.name for d in split_dirs(self._out_dir)]
+        meta.add_counts(report.received, report.written, writer.topics)
+        meta.write(self._out_dir)
+        self._say(f'stopped recording to {self._out_dir}: {report.summary()}',
+                  warn=bool(report.total_lost or report.error))
+        return report
+
+    def _say(self, text, warn=False):
+        if self.context.ok():
+            (self.get_logger().warning if warn else self.get_logger().info)(text)
+        else:  # after SIGINT/SIGTERM the context is gone, and with it /rosout
+            print(f'[{"WARN" if warn else "INFO"}] [{self.get_name()}]: {text}',
+                  file=sys.stderr if warn else sys.stdout, flush=True)
+
+    def close(self):
+        """Stop recording if recording (idempotent); called from main after spin."""
+        return self.stop_recording()
+
+    # ------------------------------------------------------------------ discovery
+    def _skip(self, topic, reason, level='info'):
+        self._skipped[topic] = reason
+        getattr(self.get_logger(), level)(f'not recording {topic}: {reason}')
+
+    def _wanted(self, topic):
+        if not self._p['include_hidden'] and any(part.startswith('_') for part in topic.split('/')):
+            return False
+        return not any(rx.fullmatch(topic) for rx in self._exclude)
+
+    def _discover(self):
+        writer = self._writer
+        if writer is None:
+            return
+        if writer.error and not self._error_logged:
+            self._error_logged = True
+            self.get_logger().error(f'session writer failed: {writer.error}; messages are counted as lost')
+        if self._meta.mode == 'unknown' and self._p['mode'] == 'auto':
+            names = set(self.get_node_names())
+            self._meta.mode = 'sim' if 'pneubot_sim' in names else (
+                'hardware' if 'pneubot_driver' in names else 'unknown')
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._subs or topic in self._skipped:
+                continue
+            if not self._wanted(topic):
+                self._skipped[topic] = 'excluded'
+                continue
+            if len(types) != 1:
+                self._skip(topic, f'it carries {len(types)} types ({", ".join(types)})', 'warning')
+                continue
+            pubs = self.get_publishers_info_by_topic(topic)
+            if not pubs:
+                continue  # subscribers only, so far: look again on the next poll
+            self._subscribe(topic, types[0], pubs)
+
+    def _subscribe(self, topic, msgtype, pubs):
+        cls = message_class(msgtype)
+        if cls is None:
+            self._skip(topic, f'its type {msgtype} is not installed', 'warning')
+            return
+        offers = [offered_qos(info.qos_profile) for info in pubs]
+        try:
+            rihs01 = self._writer.add_topic(topic, msgtype, offers)
+        except BagWriterError as err:
+            self._skip(topic, str(err), 'warning')
+            return
+        graph_hash = str(pubs[0].topic_type_hash)
+        if graph_hash.startswith('RIHS01_') and graph_hash != rihs01:
+            self.get_logger().warning(f'{topic}: the publisher\'s type hash {graph_hash} differs from the '
+                                      f'recorded definition\'s {rihs01} ({msgtype} versions differ)')
+        qos = match_offered_qos(offers, depth=self._p['queue_depth'])
+        self._subs[topic] = self.create_subscription(
+            cls, topic, functools.partial(self._on_message, topic), subscription_profile(qos), raw=True)
+        self.get_logger().debug(f'recording {topic} ({msgtype}, {qos.reliability}, {qos.durability})')
+
+    def _on_message(self, topic, data):
+        writer = self._writer
+        if writer is not None:
+            writer.write(topic, data, self.get_clock().now().nanoseconds)
+
+    # ------------------------------------------------------------------ services
+    def _on_start(self, request, response):
+        if self._writer is not None:
+            response.success, response.message = False, f'already recording to {self._out_dir}'
+            return response
+        try:
+            self.start_recording()
+        except (BagWriterError, SessionMetaError, OSError) as err:
+            response.success, response.message = False, f'cannot start: {err}'
+            return response
+        response.success, response.message = True, f'recording to {self._out_dir}'
+        return response
+
+    def _on_stop(self, request, response):
+        # Closing drains the writer's queue: bounded by the backlog, normally a few ms.
+        report = self.stop_recording()
+        if report is None:
+            response.success, response.message = False, 'not recording'
+            return response
+        response.success = report.error is None
+        response.message = f'stopped recording to {self._out_dir}: {report.summary()}'
+        return response
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = RecorderNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (BagWriterError, SessionMetaError, ParameterException) as err:
+        print(f'pneubot_recorder: {err}', file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
