@@ -15,15 +15,16 @@ pneubot_servo:
     demand_filter_hz: 6.0
     demand_filter_order: 1
     pid:
-      joint1: {kp: 0.45, ki: 0.5, kd: 0.0095}
-      joint2: {kp: 0.45, ki: 0.5, kd: 0.0227}
-      joint3: {kp: 0.45, ki: 0.5, kd: 0.0028}
+      joint1: {kp: 0.45, ki: 0.5, kd: 0.0054}
+      joint2: {kp: 0.45, ki: 0.5, kd: 0.0186}
+      joint3: {kp: 0.45, ki: 0.5, kd: 0.0}
     pole_placement:
       sample_time: 0.01
       pole_re: 0.3
       pole_im: 0.05
-      integral: true
+      integral: false                   # with the paper's fast poles the integral design's R has a root
+                                        # outside the unit circle (-1.47): it chatters on the sim; see README
       antiwindup: true
       joint1: {a: [-1.8704, 0.8738], b: [0.0285], delay: 2}
-      joint2: {a: [-1.8947, 0.8952], b: [0.0183], delay: 2}
-      joint3: {a: [-1.7599, 0.7597], b: [0.0861], delay: 2}
+      joint2: {a: [-1.8921, 0.8926], b: [0.0184], delay: 2}
+      joint3: {a: [-1.7591, 0.7589], b: [0.0859], delay: 2}

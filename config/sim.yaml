@@ -11,7 +11,7 @@ plant:
   physics_rate_hz: 1000.0           # Hz, integration rate (a whole multiple of the control rate)
   valve_lag_s: 0.002                # s, first-order lag of each chamber pressure
   valve_delay_s: 0.001              # s, transport delay from command to valve
-  flow_damping_n_s_per_m: [2400.0, 2400.0, 4620.0]  # N.s/m, pressure droop with piston speed (limited valve flow)
+  flow_damping_nm_s_per_rad: [12.75, 12.75, 7.27]  # N.m.s/rad, pressure droop of the flow-limited valves, on the joint (see plant.py)
   viscous_n_s_per_m: [20.0, 20.0, 20.0]          # N.s/m, seal viscous friction (low-friction cylinder)
   coulomb_n: [2.0, 2.0, 2.0]        # N, seal Coulomb friction
   coulomb_v_eps_m_per_s: 0.002      # m/s, smoothing of the Coulomb term

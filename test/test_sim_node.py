@@ -121,18 +121,16 @@ def _start_sim(launcher, watcher, *params):
 def _velocity_gain(model, theta3):
     """Steady joint3 velocity per volt (rad/s/V) of the sim's cylinder at theta3.
 
-    Force per volt 2 A k_v; the valve-flow and seal damping (c_flow + c_visc)
-    act on the piston speed r theta', so the steady speed is
-    theta'/u = 2 A k_v / (r(theta) (c_flow + c_visc)): 24 rad/s/V at the home
-    pose (theta3 = -1.91 rad), 30 rad/s/V at the reference angle -1.55 rad
-    where the paper's model gives 0.0845 / (1 - 0.76) / 0.01 = 35 rad/s/V.
+    Torque per volt r(theta) 2 A k_v; the valve-flow damping b_flow acts on the
+    joint and the seal damping c_visc on the piston (r^2 c_visc on the joint),
+    so theta'/u = r 2 A k_v / (b_flow + r^2 c_visc).
     """
     from pneubot_description.paths import resource_path
     from pneubot_sim.plant import load_plant_config
     cfg = load_plant_config(resource_path('config', 'sim.yaml'))
-    c = cfg.flow_damping_n_s_per_m[2] + cfg.viscous_n_s_per_m[2]
-    force_per_v = 2.0 * model.areas_m2['joint3'] * model.valves.pressure_gain_pa_per_v
-    return force_per_v / (model.torque_arm('joint3', theta3) * c)
+    r = model.torque_arm('joint3', theta3)
+    damping = cfg.flow_damping_nm_s_per_rad[2] + r * r * cfg.viscous_n_s_per_m[2]
+    return r * 2.0 * model.areas_m2['joint3'] * model.valves.pressure_gain_pa_per_v / damping
 
 
 def test_lockstep_step_response_and_stale_command_stop(launcher, ros_context, model):

@@ -6,13 +6,17 @@ drive it. Model, per joint j (all SI units):
 * valves: target chamber pressures P1* = clip(P_eq + k_v u, P_atm, P_s),
   P2* = clip(P_eq - k_v u, P_atm, P_s); each chamber follows its target with a
   first-order lag ``valve_lag_s`` after a transport delay ``valve_delay_s``;
-* cylinder (through-rod, area A): F = A (P1 - P2) - (c_flow + c_visc) v_p -
-  F_c tanh(v_p / v_eps), with piston velocity v_p = r(theta) theta'. c_flow
-  models the pressure droop of a valve of limited flow capacity as the piston
-  moves: it is what makes velocity follow force with a lag (an integrator plus
-  a first-order lag, the structure the paper identified);
-* linkage: tau_j = r_j(theta_j) F_j with the torque arm of
-  :class:`pneubot_description.model.Linkage` (larger for negative angles);
+* cylinder (through-rod, area A): F = A (P1 - P2) - c_visc v_p -
+  F_c tanh(v_p / v_eps), with piston velocity v_p = r(theta) theta';
+* linkage: tau_j = r_j(theta_j) F_j - b_flow theta'_j with the torque arm of
+  :class:`pneubot_description.model.Linkage` (larger for negative angles).
+  b_flow models the pressure droop of a valve of limited flow capacity as the
+  joint moves: it is what makes velocity follow force with a lag (an
+  integrator plus a first-order lag, the structure the paper identified). It
+  acts on the joint, not the piston: in piston space it would scale as r^2,
+  the speed per volt as 1/r, and the paper's linearising element (which
+  inverts the torque gain r) would over-correct instead of equalising the step
+  responses as the paper reports;
 * arm: M(q) q'' + C(q, q') q' + g(q) = tau + J^T f_ext + tau_limits, forward
   dynamics by pinocchio's ABA, integrated by semi-implicit (symplectic) Euler
   at ``physics_rate_hz``;
@@ -61,7 +65,7 @@ class PlantConfig:
     physics_rate_hz: float = 1000.0
     valve_lag_s: float = 0.002
     valve_delay_s: float = 0.001
-    flow_damping_n_s_per_m: list = field(default_factory=lambda: [2400.0, 2400.0, 4620.0])
+    flow_damping_nm_s_per_rad: list = field(default_factory=lambda: [12.75, 12.75, 7.27])
     viscous_n_s_per_m: list = field(default_factory=lambda: [20.0, 20.0, 20.0])
     coulomb_n: list = field(default_factory=lambda: [2.0, 2.0, 2.0])
     coulomb_v_eps_m_per_s: float = 0.002
@@ -99,7 +103,7 @@ class PlantConfig:
         rng('pot_resolution_rad', 0.0, 0.1, 'rad')
         rng('force_noise_n', 0.0, 20.0, 'N')
         rng('handle_offset_m', 0.0, 0.5, 'm')
-        for name, unit in (('flow_damping_n_s_per_m', 'N·s/m'), ('viscous_n_s_per_m', 'N·s/m'),
+        for name, unit in (('flow_damping_nm_s_per_rad', 'N·m·s/rad'), ('viscous_n_s_per_m', 'N·s/m'),
                            ('coulomb_n', 'N')):
             arr = _per_joint(getattr(self, name), name)
             if not np.all(np.isfinite(arr)) or np.any(arr < 0) or np.any(arr > 1e5):
@@ -165,7 +169,7 @@ class Plant:
         self._b = np.array([x.b_m for x in lk])
         self._phi0 = np.array([x.phi0_rad for x in lk])
         self._area = np.array([self.model.areas_m2[j] for j in JOINT_NAMES])
-        self._c_flow = _per_joint(self.cfg.flow_damping_n_s_per_m, 'flow_damping_n_s_per_m')
+        self._b_flow = _per_joint(self.cfg.flow_damping_nm_s_per_rad, 'flow_damping_nm_s_per_rad')
         self._c_visc = _per_joint(self.cfg.viscous_n_s_per_m, 'viscous_n_s_per_m')
         self._f_coulomb = _per_joint(self.cfg.coulomb_n, 'coulomb_n')
         v = self.model.valves
@@ -233,9 +237,9 @@ class Plant:
             self.p1 += self._lag_alpha * (p1t - self.p1)
             self.p2 += self._lag_alpha * (p2t - self.p2)
             vp = r * qd
-            force = (self._area * (self.p1 - self.p2) - (self._c_flow + self._c_visc) * vp
+            force = (self._area * (self.p1 - self.p2) - self._c_visc * vp
                      - self._f_coulomb * np.tanh(vp / self.cfg.coulomb_v_eps_m_per_s))
-            tau = r * force
+            tau = r * force - self._b_flow * qd
         else:
             tau = np.zeros(3)
         self.tau_act = tau

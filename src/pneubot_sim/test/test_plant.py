@@ -302,7 +302,7 @@ def test_crosstalk_from_a_pure_reach_force_into_task_x(quiet_plant, model, cross
     ({'crosstalk': [[float('nan'), 1.5, 0.0], [1.0, 0.0, 0.0]]}, 'crosstalk'),
     ({'valve_lag_s': float('nan')}, 'valve_lag_s'),
     ({'control_rate_hz': float('nan')}, 'control_rate_hz'),
-    ({'flow_damping_n_s_per_m': [2400.0, float('nan'), 4620.0]}, 'flow_damping_n_s_per_m'),
+    ({'flow_damping_nm_s_per_rad': [12.75, float('nan'), 7.27]}, 'flow_damping_nm_s_per_rad'),
     ({'coulomb_n': [2.0, 2.0]}, 'coulomb_n'),
     ({'force_bias_n': [0.4, -0.3]}, 'force_bias_n'),
     ({'initial_q': [0.0, float('nan'), -1.9]}, 'initial_q'),

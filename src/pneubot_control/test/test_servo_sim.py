@@ -1,0 +1,157 @@
+"""The servo against the simulator (batch API): the paper's Sections 3, 4 and 6 claims, as numbers."""
+import numpy as np
+import pytest
+import yaml
+
+from pneubot_control.experiments import step_response
+from pneubot_control.pid import PidGains
+from pneubot_control.servo import RstSpec, Servo, ServoConfig
+from pneubot_description.model import RobotModel
+from pneubot_description.paths import resource_path
+
+
+@pytest.fixture(scope='module')
+def model():
+    return RobotModel.load()
+
+
+@pytest.fixture(scope='module')
+def shipped():
+    """ServoConfig from the shipped config/servo.yaml."""
+    with open(resource_path('config', 'servo.yaml'), encoding='utf-8') as f:
+        p = yaml.safe_load(f)['pneubot_servo']['ros__parameters']
+    pid = {j: PidGains(**p['pid'][j]) for j in ('joint1', 'joint2', 'joint3')}
+    pp = p['pole_placement']
+    rst = {j: RstSpec(tuple(pp[j]['a']), tuple(pp[j]['b']), pp[j]['delay']) for j in ('joint1', 'joint2', 'joint3')}
+    return ServoConfig(pid=pid, rst=rst, pole_re=pp['pole_re'], pole_im=pp['pole_im'],
+                       integral=pp['integral'], demand_filter_hz=p['demand_filter_hz'])
+
+
+def _overshoots(cfg, model, **kw):
+    return [step_response(cfg, joint='joint3', step_rad=s, model=model, **kw).overshoot_pct for s in (0.2, -0.2)]
+
+
+def test_linearising_element_equalises_positive_and_negative_steps(shipped, model):
+    # A PID with the visible overshoot of the paper's Fig. 4 (kp 0.45 V/rad, ki 1.5 V/(rad s)):
+    # a well-damped loop hides the gain change in its overshoot.
+    pid = dict(shipped.pid)
+    pid['joint3'] = PidGains(kp=0.45, ki=1.5, kd=0.0)
+    cfg = ServoConfig(**{**shipped.__dict__, 'controller': 'pid', 'linearise': True, 'pid': pid})
+    with_el = _overshoots(cfg, model)
+    cfg_off = ServoConfig(**{**shipped.__dict__, 'controller': 'pid', 'linearise': False, 'pid': pid})
+    without = _overshoots(cfg_off, model)
+    print(f'overshoot +0.2/-0.2 rad: with element {with_el[0]:.2f}/{with_el[1]:.2f} %, '
+          f'without {without[0]:.2f}/{without[1]:.2f} %')
+    assert abs(with_el[0] - with_el[1]) <= 2.0
+    # Without it the gain rises for negative angles: the -0.2 rad step overshoots clearly more.
+    assert without[1] - without[0] >= 2.0
+    assert abs(without[0] - without[1]) > 3 * abs(with_el[0] - with_el[1])
+
+
+@pytest.mark.parametrize('controller', ['pid', 'pole_placement'])
+def test_step_settles_with_both_controllers(shipped, model, controller):
+    cfg = ServoConfig(**{**shipped.__dict__, 'controller': controller})
+    r = step_response(cfg, joint='joint3', step_rad=0.2, model=model, duration_s=2.0)
+    settled = np.abs(r.theta - r.demand)[r.t >= 1.3]
+    print(f'{controller}: rise {r.rise_time_s * 1e3:.0f} ms, overshoot {r.overshoot_pct:.1f} %, '
+          f'final error {r.final_error_rad * 1e3:.2f} mrad, saturated {100 * r.saturated_share:.1f} %')
+    assert r.rise_time_s < 0.3
+    assert np.max(settled) < 0.01  # within 10 mrad from one second after the step
+
+
+def _hf_rms(u, dt, cutoff_hz=10.0):
+    from scipy.signal import butter, sosfiltfilt
+    sos = butter(4, cutoff_hz, btype='high', fs=1.0 / dt, output='sos')
+    return float(np.sqrt(np.mean(sosfiltfilt(sos, u) ** 2)))
+
+
+def test_demand_filter_removes_control_chatter_on_the_sim(shipped, model):
+    """Paper Section 4: same response, far less high-frequency control signal with H."""
+    out = {}
+    for hz in (0.0, 6.0):
+        cfg = ServoConfig(**{**shipped.__dict__, 'controller': 'pole_placement', 'integral': False,
+                             'demand_filter_hz': hz})
+        r = step_response(cfg, joint='joint3', step_rad=0.05, model=model, duration_s=4.0)
+        quiet = r.t >= 1.5
+        out[hz] = (r.rise_time_s, _hf_rms(r.u[quiet], 0.01))
+    ratio = out[0.0][1] / out[6.0][1]
+    print(f'control RMS above 10 Hz: {out[0.0][1] * 1e3:.3f} mV without H, {out[6.0][1] * 1e3:.3f} mV '
+          f'with H; ratio {ratio:.2f}; rise {out[0.0][0] * 1e3:.0f} / {out[6.0][0] * 1e3:.0f} ms')
+    assert ratio >= 3.0
+    assert abs(out[6.0][0] - out[0.0][0]) <= 0.1 * out[0.0][0] + 0.011
+
+
+def test_feedforward_balances_the_patient_force(model):
+    """Paper Section 6: with feedback off, the feed-forward alone keeps the joints from yielding."""
+    from pneubot_sim.batch import run_scenario
+    from pneubot_sim.plant import Plant, PlantConfig
+
+    q0 = model.ik(model.home_xy)
+    force = np.array([0.0, 10.0, 0.0])  # 10 N along task y, on the robot
+    moved = {}
+    for ff in (False, True):
+        plant = Plant(PlantConfig(pot_noise_rad=0.0, pot_resolution_rad=0.0), model, seed=0)
+        plant.reset(q0)
+        zero = {j: PidGains(kp=0.0, ki=0.0, kd=0.0) for j in model.joint_names}
+        servo = Servo(ServoConfig(pid=zero, feedforward=ff), model)
+        # Feedback gains are zero: the controllers only hold the gravity-balancing output they
+        # were reset to, and the feed-forward (when on) is the only answer to the push.
+        servo.reset(q0, servo.holding_feedback(q0))
+
+        def controller(t, s):
+            tau = np.zeros(3)
+            tau[1:] = model.task_torques(s.q_meas, force[:2])
+            return servo.update(s.q_meas, q0, tau).output
+
+        out = run_scenario(plant, controller, 1.0, extra_force=lambda t: force)
+        moved[ff] = float(np.linalg.norm(out['endpoint'][-1] - out['endpoint'][0]))
+    print(f'end-point moved in 1 s under 10 N: {moved[False] * 1e3:.1f} mm without feed-forward, '
+          f'{moved[True] * 1e3:.1f} mm with')
+    assert moved[False] > 0.05
+    assert moved[True] < 0.1 * moved[False]
+
+
+def test_rst_antiwindup_keeps_a_saturating_fast_step_tame(shipped, model):
+    """Faster poles than the paper's saturate the valves; the anti-windup form stays tame."""
+    base = {**shipped.__dict__, 'controller': 'pole_placement', 'integral': True,
+            'pole_re': 0.2, 'pole_im': 0.05}
+    aw = step_response(ServoConfig(**{**base, 'antiwindup': True}), joint='joint3', step_rad=0.4,
+                       model=model, duration_s=2.5)
+    naive = step_response(ServoConfig(**{**base, 'antiwindup': False}), joint='joint3', step_rad=0.4,
+                          model=model, duration_s=2.5)
+    print(f'0.4 rad step, poles 0.2±0.05j: saturated {100 * aw.saturated_share:.0f} % of the time; '
+          f'anti-windup: overshoot {aw.overshoot_pct:.1f} %, final error {aw.final_error_rad * 1e3:.1f} mrad, '
+          f'ISTE {aw.iste:.2e}; naive: final error {naive.final_error_rad * 1e3:.0f} mrad, ISTE {naive.iste:.2e}')
+    assert aw.saturated_share > 0.05
+    assert aw.overshoot_pct < 10.0
+    assert abs(aw.final_error_rad) < 0.02
+    # The naive form winds up: its integrator and the unstable root of R lock it at the limits.
+    assert naive.iste > 10.0 * aw.iste
+    assert abs(naive.final_error_rad) > 5 * abs(aw.final_error_rad)
+
+
+def test_switching_controller_at_run_time_is_bumpless(shipped, model):
+    """PID -> pole placement -> PID while holding a pose: the valve command does not jump."""
+    from pneubot_sim.plant import Plant, PlantConfig
+
+    q0 = model.ik(model.home_xy)
+    plant = Plant(PlantConfig(pot_noise_rad=0.0, pot_resolution_rad=0.0), model, seed=0)
+    plant.reset(q0)
+    servo = Servo(ServoConfig(**{**shipped.__dict__, 'controller': 'pid'}), model)
+    servo.reset(q0, servo.holding_feedback(q0))
+    outputs, switches = [], {100: 'pole_placement', 200: 'pid'}
+    u_hold = plant.u_applied.copy()
+    for k in range(300):
+        s = plant.sample()
+        if k in switches:
+            servo.reconfigure(ServoConfig(**{**shipped.__dict__, 'controller': switches[k]}), s.q_meas)
+        u = servo.update(s.q_meas, q0).output
+        outputs.append(u.copy())
+        plant.step_control(u_hold)
+        u_hold = u
+    out = np.array(outputs)
+    jumps = np.abs(np.diff(out, axis=0))
+    at_switch = max(jumps[k - 1].max() for k in switches)
+    print(f'largest command change at a switch {at_switch * 1e3:.3f} mV; elsewhere '
+          f'{np.delete(jumps, [k - 1 for k in switches], axis=0).max() * 1e3:.3f} mV')
+    assert at_switch < 2e-3  # under 2 mV of a 120 mV range
