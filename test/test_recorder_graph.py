@@ -152,7 +152,7 @@ def test_a_recorded_session_holds_every_message_once_with_the_reported_counts(
 
     meta = yaml.safe_load((out / 'session.yaml').read_text())['pneubot_session']
     assert meta['closed_cleanly'] is True and meta['lost'] == 0 and meta['patient_id'] == 'P0042'
-    assert meta['preset'] == 'test1' and meta['end'] is not None
+    assert meta['preset'] == 'test1' and meta['end'] is not None and meta['sim_time'] is False
     reported = {t: v['written'] for t, v in meta['topics'].items()}
     assert all(v['received'] == v['written'] for v in meta['topics'].values())
     (stop_line,) = [ln for ln in lines if 'stopped recording' in ln]
