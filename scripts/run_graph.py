@@ -75,6 +75,7 @@ def main(argv=None):
         extra[key] = rest.split()
 
     import rclpy
+    from rclpy.signals import SignalHandlerOptions
     from pneubot_msgs.msg import ValveCommand
     from pneubot_session.graph import GraphWatcher
     from pneubot_session.launcher import Launcher, runner_command
@@ -96,7 +97,9 @@ def main(argv=None):
                 if n == 'sim':
                     node_args += ['-p', 'clock_mode:=lockstep']
             launch.start(NODES[n][1], runner_command(NODES[n][0], *node_args))
-        rclpy.init(args=['--ros-args', '--disable-rosout-logs'])
+        # Our own SIGINT/SIGTERM handler stops the children; rclpy must not shut down under us.
+        rclpy.init(args=['--ros-args', '--disable-rosout-logs'],
+                   signal_handler_options=SignalHandlerOptions.NO)
         watcher = GraphWatcher('pneubot_up')
         try:
             want = [NODES[n][1] for n in names]
