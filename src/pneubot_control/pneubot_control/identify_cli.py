@@ -18,15 +18,33 @@ def main(argv=None):
     p.add_argument('--nb', type=int, default=1)
     p.add_argument('--delay', type=int, default=2, help='samples')
     p.add_argument('--plot', default='identify.png', help='PNG of measured vs predicted ("" for none)')
+    p.add_argument('--bag', help='fit from a recorded session (its /servo/state) instead of exciting the sim')
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
     if not (0.0 < args.amplitude <= 0.12):
         p.error(f'--amplitude {args.amplitude} V: allowed (0, 0.12] (the valve range)')
     if not (1.0 <= args.duration <= 600.0):
         p.error(f'--duration {args.duration} s: allowed [1, 600]')
-    from pneubot_control.experiments import identify_joint
-    print(f'identify: {args.joint}, PRBS ±{args.amplitude} V for {args.duration:g} s (simulated) ...', flush=True)
-    res = identify_joint(args.joint, args.amplitude, args.duration, args.seed, args.na, args.nb, args.delay)
-    m = res.model
+    from pneubot_control.experiments import IdentifyResult, identify_joint
+    if args.bag:
+        from pneubot_control.bagdata import BagDataError, servo_samples
+        from pneubot_control.sysid import fit_arx
+        try:
+            t, u, y = servo_samples(args.bag, args.joint)
+        except BagDataError as exc:
+            print(f'identify: {exc}', file=sys.stderr)
+            return 2
+        dt = float(np.median(np.diff(t)))
+        print(f'identify: {args.joint} from {args.bag}: {len(t)} samples at {1 / dt:.0f} Hz', flush=True)
+        m = fit_arx(u, y, args.na, args.nb, args.delay, dt_s=dt)
+        pred = np.full_like(y, np.nan)
+        p_ = m.predict(u, y)
+        pred[len(y) - len(p_):] = p_
+        res = IdentifyResult(m, t - t[0], u, y, pred, args.joint)
+    else:
+        print(f'identify: {args.joint}, PRBS ±{args.amplitude} V for {args.duration:g} s (simulated) ...',
+              flush=True)
+        res = identify_joint(args.joint, args.amplitude, args.duration, args.seed, args.na, args.nb, args.delay)
+        m = res.model
     print(f'A(z^-1) = 1 ' + ' '.join(f'{c:+.4f} z^-{i + 1}' for i, c in enumerate(m.a)))
     print(f'B(z^-1) = ' + ' '.join(f'{c:+.4f} z^-{i}' for i, c in enumerate(m.b)) + f'   delay {m.delay} samples')
     print(f'normalised prediction error {m.npe:.4f}')
