@@ -424,6 +424,8 @@ def test_trajectory_node_refuses_a_bad_file_and_plays_from_the_current_end_point
         first = np.array([refs[0].point.x, refs[0].point.y])
         assert first == pytest.approx([-0.12, 0.40], abs=1e-3)    # starts at the current end-point
         assert refs[0].header.frame_id == 'task'
+        stamps = np.array([_ns(m.header.stamp) for m in refs], dtype=float) * 1e-9
+        assert np.all(np.diff(stamps) > 0.0) and np.median(np.diff(stamps)) == pytest.approx(DT_S, rel=0.2)
         pts = np.array([[m.point.x, m.point.y] for m in refs])
         assert np.max(np.linalg.norm(np.diff(pts, axis=0), axis=1)) < 2e-3   # no jump
         ok, message = watcher.trigger('therapy/stop')
