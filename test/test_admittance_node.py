@@ -370,9 +370,13 @@ def test_reference_workspace_limit_reset_stale_and_tare(rig, model):
         ok, message = watcher.trigger('admittance/tare')
     finally:
         watcher.close()
-    assert ok and 'offset x 0.800 N, y -0.400 N' in message, message
+    # The bias is taken in the sensor frame (it is fixed there): a task-frame (0.8, -0.4) N
+    # at this pose is some sensor-frame vector of the same length.
+    assert ok and 'sensor-frame bias' in message, message
     _, state = rig.step((0.8, -0.4))
-    assert state.tared and state.force_task.x == pytest.approx(0.0, abs=1e-9)
+    assert state.tared
+    assert state.force_task.x == pytest.approx(0.0, abs=1e-9)
+    assert state.force_task.y == pytest.approx(0.0, abs=1e-9)
 
     # No wrench: nothing new is published, and the state says the sensor is stale
     n_demands = len(rig.demands)

@@ -20,6 +20,7 @@ base_link, as the safety force limit sees it; ``force_task`` is the conditioned
 (tared) task-plane force the filter and tau_ex use.
 """
 import math
+from collections import deque
 import sys
 
 import numpy as np
@@ -98,6 +99,9 @@ class AdmittanceNode(Node):
                                             history_len=max(200, int(2.0 * gp('rate_hz'))))
         self.mapping = TaskMapping(self.model, gp('hold.joint1'))
         self.tare_samples = max(2, int(round(gp('tare_window_s') / self.dt)))
+        self.raw_history = deque(maxlen=self.tare_samples)
+        self.sensor_bias = np.zeros(3)
+        self.tared = False
         self.reference_timeout_ns = int(gp('reference_timeout_s') * 1e9)
 
         self.q = None                    # latest measured joint angles, rad
@@ -188,10 +192,13 @@ class AdmittanceNode(Node):
     # ------------------------------------------------------------------ the cycle
     def _update(self, wrench):
         q = self.q
-        f_sensor = (wrench.wrench.force.x, wrench.wrench.force.y, wrench.wrench.force.z)
+        f_sensor = np.array([wrench.wrench.force.x, wrench.wrench.force.y, wrench.wrench.force.z])
         o_task, o_ft = self.model.fk_frames(q)
         try:
-            f_raw = sensor_to_task(f_sensor, o_task.rotation.T @ o_ft.rotation)
+            # The bias is fixed in the sensor frame: remove it there, before the rotation, so the
+            # tare stays right as the arm turns.
+            f_raw = sensor_to_task(f_sensor - self.sensor_bias, o_task.rotation.T @ o_ft.rotation)
+            self.raw_history.append(f_sensor)
             force = self.conditioner.update(f_raw)
             offset = np.array(self.filter.update(force[0], force[1]))
             tau = self.mapping.external_torques(q, force)
@@ -238,7 +245,7 @@ class AdmittanceNode(Node):
         s.workspace_limited = bool(result.limited)
         s.reference_stale = self._reference_stale()
         s.wrench_stale = False
-        s.tared = bool(self.conditioner.tare_done)
+        s.tared = bool(self.tared)
         if result.limited:
             s.note = f'workspace limited: {result.reason}'
         elif self.reference_arrival is None:
@@ -272,11 +279,29 @@ class AdmittanceNode(Node):
 
     # ------------------------------------------------------------------ services
     def _srv_tare(self, _req, res):
-        result = self.conditioner.tare_recent(self.tare_samples)
-        res.success, res.message = bool(result.ok), result.reason
-        log = self.get_logger().info if result.ok else self.get_logger().warning
-        log(f'admittance/tare: {result.reason}')
+        res.success, res.message = self._tare()
+        if res.success:
+            self.get_logger().info(f'admittance/tare: {res.message}')
+        else:
+            self.get_logger().warning(f'admittance/tare: {res.message}')
         return res
+
+    def _tare(self):
+        """Average the recent raw sensor-frame forces into the bias; refuse if they varied."""
+        n = self.tare_samples
+        if len(self.raw_history) < n:
+            return False, f'tare refused: only {len(self.raw_history)} samples seen, {n} needed'
+        window = np.array(self.raw_history)[-n:]
+        mean, std = window.mean(axis=0), window.std(axis=0, ddof=1)
+        limit = self.conditioner.still_threshold_n
+        if np.any(std > limit):
+            return False, (f'tare refused: force varied during the {n}-sample window (std '
+                           f'{", ".join(f"{v:.3f}" for v in std)} N; still threshold {limit:g} N): keep the '
+                           'handle still, nobody touching it, and tare again; offset unchanged')
+        self.sensor_bias = mean
+        self.tared = True
+        return True, (f'tared over {n} samples: sensor-frame bias x {mean[0]:.3f} N, y {mean[1]:.3f} N, '
+                      f'z {mean[2]:.3f} N')
 
     # ------------------------------------------------------------------ parameters
     def _on_set_parameters(self, params):
