@@ -154,7 +154,11 @@ class TrajectoryNode(Node):
                     res.message = (f'started: {self.player.approach_duration_s:.2f} s approach from '
                                    f'({self.endpoint[0]:.3f}, {self.endpoint[1]:.3f}) m to ({a[0]:.3f}, '
                                    f'{a[1]:.3f}) m, then {self.trajectory.duration_s:.1f} s of {self.path}')
-        (self.get_logger().info if res.success else self.get_logger().warning)(f'therapy/start: {res.message}')
+        # rclpy refuses a change of severity at one call site: two call sites.
+        if res.success:
+            self.get_logger().info(f'therapy/start: {res.message}')
+        else:
+            self.get_logger().warning(f'therapy/start: {res.message}')
         return res
 
     def _srv_stop(self, _req, res):

@@ -165,7 +165,11 @@ class RecorderNode(Node):
 
     def _say(self, text, warn=False):
         if self.context.ok():
-            (self.get_logger().warning if warn else self.get_logger().info)(text)
+            # rclpy refuses a change of severity at one call site: two call sites.
+            if warn:
+                self.get_logger().warning(text)
+            else:
+                self.get_logger().info(text)
         else:  # after SIGINT/SIGTERM the context is gone, and with it /rosout
             print(f'[{"WARN" if warn else "INFO"}] [{self.get_name()}]: {text}',
                   file=sys.stderr if warn else sys.stdout, flush=True)
