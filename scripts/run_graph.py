@@ -92,6 +92,10 @@ def main(argv=None):
     with Launcher() as launch:
         for n in names:
             node_args = list(extra.get(n, []))
+            if n == 'driver':
+                # The lifecycle driver configures and activates itself once started (autostart);
+                # until active it writes only the safe state to the valves.
+                node_args = ['--ros-args', '-p', 'autostart:=true'] + node_args
             if args.lockstep:
                 node_args = ['--ros-args', '-p', 'use_sim_time:=true'] + node_args
                 if n == 'sim':

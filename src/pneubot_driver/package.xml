@@ -14,6 +14,9 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>python3-pymodbus</exec_depend>
   <exec_depend>pneubot_msgs</exec_depend>
   <exec_depend>pneubot_description</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

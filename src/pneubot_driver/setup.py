@@ -20,6 +20,7 @@ setup(
     entry_points={
         'console_scripts': [
             'driver_node = pneubot_driver.driver_node:main',
+            'calibrate = pneubot_driver.calibrate_cli:main',
         ],
     },
 )
