@@ -29,7 +29,7 @@ pneubot_driver:
       stats_period: 10.0        # s: loop-period statistics in the log and on /diagnostics
 
     modbus:
-      host: 192.168.1.20        # the I/O module
+      host: 127.0.0.1           # the I/O module: set your rig's address (loopback here, for a local emulator)
       port: 502
       device_id: 1              # Modbus unit identifier
       timeout: 0.02             # s: longest wait for one response (at most one period)
@@ -68,7 +68,7 @@ pneubot_driver:
                0.0, 0.0, 20.0]
       tare_samples: 20          # samples averaged by /ft_sensor/tare (0.2 s at 100 Hz)
     rdt:                        # force.source: rdt
-      host: 192.168.1.1
+      host: 127.0.0.1           # the Net F/T: set your sensor's address
       port: 49152
       counts_per_force: 1000000.0    # counts/N: from the sensor's configuration page
       counts_per_torque: 1000000.0   # counts/(N*m): idem (RDT does not carry them)

@@ -112,7 +112,7 @@ def parameter_specs(joints: Sequence[str] = DEFAULT_JOINTS,
         S('loop.stats_period', 10.0, 's', 'interval of the loop-period '
           'statistics in the log and on diagnostics', 0.5, 3600.0),
         # Modbus/TCP analog I/O module
-        S('modbus.host', '192.168.1.20', '', 'I/O module host name or address'),
+        S('modbus.host', '127.0.0.1', '', 'I/O module host name or address'),
         S('modbus.port', 502, '', 'I/O module TCP port', 1, 65535),
         S('modbus.device_id', 1, '', 'Modbus unit identifier', 0, 255),
         S('modbus.timeout', 0.02, 's', 'longest wait for one response in the loop',
@@ -156,7 +156,7 @@ def parameter_specs(joints: Sequence[str] = DEFAULT_JOINTS,
           'calibration matrix, 3 x len(force.channels), row after row (Fx, Fy, Fz)'),
         S('force.tare_samples', 20, 'samples', 'samples averaged by the tare',
           1, 10000),
-        S('rdt.host', '192.168.1.1', '', 'Net F/T host name or address'),
+        S('rdt.host', '127.0.0.1', '', 'Net F/T host name or address'),
         S('rdt.port', 49152, '', 'Net F/T RDT UDP port', 1, 65535),
         S('rdt.counts_per_force', 1000000.0, 'counts/N', "from the sensor's "
           'configuration page', 1e-9, 1e9),

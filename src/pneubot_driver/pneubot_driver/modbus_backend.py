@@ -125,7 +125,7 @@ class ModbusConfig:
     Field ``x`` is the parameter ``modbus.x`` of ``config/driver.yaml``.
     """
 
-    host: str = '192.168.1.20'
+    host: str = '127.0.0.1'
     port: int = 502
     device_id: int = 1
     timeout_s: float = 0.02

@@ -89,7 +89,7 @@ def parse_record(data: bytes) -> RdtRecord:
 class RdtConfig:
     """Address and scaling of a Net F/T sensor; field ``x`` is ``rdt.x``."""
 
-    host: str = '192.168.1.1'
+    host: str = '127.0.0.1'
     port: int = RDT_PORT
     counts_per_force: float = 1000000.0
     counts_per_torque: float = 1000000.0
