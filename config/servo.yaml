@@ -7,9 +7,10 @@
 pneubot_servo:
   ros__parameters:
     rate_hz: 100.0
-    controller: pid
+    controller: pole_placement
     linearise: true
     feedforward: true
+    gravity_compensation: true       # the model's gravity torque as feed-forward (pneubot_description)
     u_limit_v: 0.12
     velocity_filter_hz: 10.0
     demand_filter_hz: 6.0
@@ -20,8 +21,9 @@ pneubot_servo:
       joint3: {kp: 0.45, ki: 0.5, kd: 0.0}
     pole_placement:
       sample_time: 0.01
-      pole_re: 0.3
-      pole_im: 0.05
+      pole_re: 0.5                      # the paper used 0.3 +- 0.05j: with one sample of realtime jitter it
+                                        # saturates 18 % of the time and drifts 9 mm at rest (README)
+      pole_im: 0.1
       integral: false                   # with the paper's fast poles the integral design's R has a root
                                         # outside the unit circle (-1.47): it chatters on the sim; see README
       antiwindup: true

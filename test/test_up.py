@@ -14,7 +14,11 @@ from pneubot_session.launcher import runner_command
 def test_up_runs_the_graph_holds_and_stops(launcher, ros_context):
     from pneubot_description.model import RobotModel
     model = RobotModel.load()
-    up = launcher.start('up', runner_command('run_graph.py'))
+    # This test is about `up` (join, reset, hold, stop), not the safety timing, which the fault
+    # tests measure: generous timeouts keep a loaded CI machine from latching a stop mid-test.
+    relaxed = ('sim=--ros-args -p timeouts.command:=0.3 -p timeouts.demand:=0.3 -p timeouts.sensor:=0.3 '
+               '-p timeouts.late_cycles:=1000')
+    up = launcher.start('up', runner_command('run_graph.py', '--node-args', relaxed))
     w = GraphWatcher('test_up', context=ros_context)
     status, truth = [], []
     w.node.create_subscription(SafetyStatus, 'safety/status', status.append, LATCHED)

@@ -16,6 +16,7 @@ import sys
 import rclpy
 from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -29,7 +30,7 @@ from pneubot_admittance.trajectory import Trajectory, TrajectoryPlayer, load_tra
 from pneubot_description.errors import ModelConfigError
 from pneubot_description.model import JOINT_NAMES, RobotModel
 from pneubot_description.paths import resource_path
-from pneubot_msgs.msg import SafetyStatus
+from pneubot_msgs.msg import AdmittanceState, SafetyStatus
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -82,9 +83,16 @@ class TrajectoryNode(Node):
         self.pub = self.create_publisher(PointStamped, 'therapy/reference', 10)
         self.create_subscription(JointState, 'joint_states', self._on_joint_states, 10)
         self.create_subscription(SafetyStatus, 'safety/status', self._on_safety_status, LATCHED)
+        self.create_subscription(AdmittanceState, 'admittance/state', self._on_admittance_state, 10)
+        self.admittance_reference = None   # (xy, steady-clock s): the reference the admittance holds
         self.create_service(Trigger, 'therapy/start', self._srv_start)
         self.create_service(Trigger, 'therapy/stop', self._srv_stop)
-        self.create_timer(self.dt, self._tick)
+        # With sim time (lockstep) one reference per sample, stamped like it: a timer on a
+        # /clock that jumps as fast as the graph runs would skip samples. In realtime, a timer.
+        self.event_driven = bool(self.get_parameter('use_sim_time').value)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        if not self.event_driven:
+            self.create_timer(self.dt, self._tick)
         self.get_logger().info(
             f'pneubot_trajectory: {path} ({len(traj.segments)} segments x {traj.repetitions}, '
             f'{traj.duration_s:.1f} s) at {gp("rate_hz"):g} Hz; idle until therapy/start')
@@ -105,6 +113,23 @@ class TrajectoryNode(Node):
         except (ValueError, IndexError):
             self.get_logger().warning(f'joint_states: names {list(msg.name)} with {len(msg.position)} '
                                       f'positions; need {list(JOINT_NAMES)}', throttle_duration_sec=2.0)
+            return
+        if self.event_driven:
+            self._publish_at(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+
+    def _on_admittance_state(self, msg):
+        self.admittance_reference = ((msg.reference.x, msg.reference.y),
+                                     self._steady.now().nanoseconds * 1e-9)
+
+    def _start_point(self):
+        """Where the approach starts: the reference the admittance node holds (so a patient who
+        pushes at the start does not make the demand step by the impedance offset), else the
+        measured end-point."""
+        if self.admittance_reference is not None:
+            xy, t = self.admittance_reference
+            if self._steady.now().nanoseconds * 1e-9 - t < 0.5:
+                return xy
+        return self.endpoint
 
     def _on_safety_status(self, msg):
         was_ok = self.safety_state == SafetyStatus.OK
@@ -116,16 +141,18 @@ class TrajectoryNode(Node):
 
     # ------------------------------------------------------------------ the tick
     def _tick(self):
-        now = self.get_clock().now()
-        t = now.nanoseconds * 1e-9
-        if self.player.phase == 'idle' or (self.last_t is not None and t < self.last_t):
+        self._publish_at(self.get_clock().now().nanoseconds)
+
+    def _publish_at(self, t_ns):
+        t = t_ns * 1e-9
+        if self.player.phase == 'idle' or (self.last_t is not None and t <= self.last_t):
             return                      # idle, or the (sim) clock went back: publish nothing
         self.last_t = t
         xy, _, _ = self.player.sample(t)
         if xy is None:
             return
         msg = PointStamped()
-        msg.header.stamp = now.to_msg()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = t_ns // 1_000_000_000, t_ns % 1_000_000_000
         msg.header.frame_id = 'task'
         msg.point.x, msg.point.y = float(xy[0]), float(xy[1])
         self.pub.publish(msg)
@@ -140,8 +167,9 @@ class TrajectoryNode(Node):
                            f'{STATE_NAMES.get(self.safety_state, self.safety_state)}; reset it first')
         else:
             t = self._now_s()
+            start_xy = self._start_point()
             try:
-                started = self.player.start(self.endpoint, t)
+                started = self.player.start(start_xy, t)
             except TrajectoryError as err:
                 res.message = f'not started: {err}'
             else:
@@ -152,7 +180,7 @@ class TrajectoryNode(Node):
                     self.last_t = t
                     res.success = True
                     res.message = (f'started: {self.player.approach_duration_s:.2f} s approach from '
-                                   f'({self.endpoint[0]:.3f}, {self.endpoint[1]:.3f}) m to ({a[0]:.3f}, '
+                                   f'({start_xy[0]:.3f}, {start_xy[1]:.3f}) m to ({a[0]:.3f}, '
                                    f'{a[1]:.3f}) m, then {self.trajectory.duration_s:.1f} s of {self.path}')
         # rclpy refuses a change of severity at one call site: two call sites.
         if res.success:

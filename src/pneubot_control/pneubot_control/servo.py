@@ -3,7 +3,8 @@
 Per joint (Richardson et al. 2005, Sections 3-4 and 6):
 
     U_des = C(demand, measured)            feedback: PID or RST pole placement
-    U_ff  = -tau_ex / k_tau                feed-forward opposing the patient's torque
+    U_ff  = (g(q) - tau_ex) / k_tau        feed-forward: the model's gravity torque (optional)
+                                           and the torque opposing the patient's
     U_act = sat((U_des + U_ff) / g(theta)) linearising element, then the valve range
 
 with k_tau the torque per volt at the linkage's reference angle and g(theta)
@@ -62,6 +63,7 @@ class ServoConfig:
     antiwindup: bool = True
     linearise: bool = True
     feedforward: bool = True
+    gravity_compensation: bool = True
     u_limit_v: float = 0.12
     velocity_filter_hz: float = 10.0
 
@@ -131,6 +133,7 @@ class Servo:
         self._vel = np.zeros(self.n)
         self._alpha = 1.0 - math.exp(-2.0 * math.pi * config.velocity_filter_hz * config.dt_s)
         self._last_feedback = np.zeros(self.n)
+        self._origin = np.zeros(self.n)
 
     # ------------------------------------------------------------------ build
     def _build(self, cfg):
@@ -153,7 +156,7 @@ class Servo:
         config.validate()
         new = self._build(config)
         for i, ctl in enumerate(new):
-            ctl.reset(float(measured[i]), float(self._last_feedback[i]))
+            ctl.reset(float(measured[i] - self._origin[i]), float(self._last_feedback[i]))
         self.cfg = config
         self._controllers = new
         self.linearisers = [
@@ -163,14 +166,23 @@ class Servo:
     def reset(self, measured, feedback_v=None):
         """Restart from the measured pose: controllers hold it, starting from ``feedback_v`` (U_des)."""
         fb = np.zeros(self.n) if feedback_v is None else np.asarray(feedback_v, dtype=float)
+        # The controllers work on angles relative to the pose at the reset: a pole-placement
+        # design whose identified A(1) is not exactly 0 has a DC gain of 1 + eps, and eps times
+        # an absolute angle of -1.9 rad is a few mrad of steady error; times a deviation, nothing.
+        self._origin = np.asarray(measured, dtype=float).copy()
         for i, ctl in enumerate(self._controllers):
-            ctl.reset(float(measured[i]), float(fb[i]))
+            ctl.reset(0.0, float(fb[i]))
         self._last_feedback = fb.copy()
         self._prev_q = np.asarray(measured, dtype=float).copy()
         self._vel = np.zeros(self.n)
 
     def holding_feedback(self, measured):
-        """U_des that balances gravity at the measured pose (torque-linear V): a bumpless start."""
+        """U_des that balances gravity at the measured pose (torque-linear V): a bumpless start.
+
+        Zero with gravity compensation on: the feed-forward then carries the gravity torque.
+        """
+        if self.cfg.gravity_compensation:
+            return np.zeros(self.n)
         q = np.zeros(3)
         q[self._idx] = measured
         u = self.model.balance_voltage(q)[self._idx]
@@ -193,6 +205,10 @@ class Servo:
         ff = np.zeros(self.n)
         if cfg.feedforward and tau_ex is not None:
             ff = -np.asarray(tau_ex, dtype=float) / self.k_tau
+        if cfg.gravity_compensation:
+            q_full = np.zeros(3)
+            q_full[self._idx] = q
+            ff = ff + self.model.gravity(q_full)[self._idx] / self.k_tau
         fb = np.zeros(self.n)
         u_unsat = np.zeros(self.n)
         u = np.zeros(self.n)
@@ -205,7 +221,7 @@ class Servo:
                 # anti-windup sees the valves' real saturation.
                 ctl.u_min = min(-lim * g - ff[i], -1e-6)
                 ctl.u_max = max(lim * g - ff[i], 1e-6)
-            res = ctl.update(float(d[i]), float(q[i]))
+            res = ctl.update(float(d[i] - self._origin[i]), float(q[i] - self._origin[i]))
             fb[i] = res.u
             u_act, lin_clamped[i] = self.linearisers[i].apply(res.u + ff[i], q[i])
             u_unsat[i] = u_act

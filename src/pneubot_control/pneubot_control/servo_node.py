@@ -28,6 +28,7 @@ from pneubot_msgs.msg import SafetyStatus, ServoState, ValveCommand
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+ANGLE_MARGIN_RAD = 0.5   # rad, a measured angle this far beyond a joint limit is refused
 
 
 def _desc(text, lo=None, hi=None, read_only=False, integer=False):
@@ -54,6 +55,8 @@ class ServoNode(Node):
         p('controller', d.controller, _desc('pid or pole_placement'))
         p('linearise', d.linearise, _desc('linearising element between U_des and the valves'))
         p('feedforward', d.feedforward, _desc('feed-forward opposing tau_ex from /joint_demand effort'))
+        p('gravity_compensation', d.gravity_compensation,
+          _desc('feed-forward of the robot model\'s gravity torque at the measured pose'))
         p('u_limit_v', self.model.valves.u_limit_v, _desc('V, control voltage saturation', 0.001, 10.0))
         p('velocity_filter_hz', d.velocity_filter_hz, _desc('Hz, low-pass of the differentiated angle (velocity estimate)', 0.1, 49.0))
         p('lockstep_wait_s', 0.5, _desc('s, wall time to wait for the demand stamped like the joint states (lockstep)', 0.001, 10.0))
@@ -117,6 +120,7 @@ class ServoNode(Node):
                            demand_filter_hz=float(v['demand_filter_hz']),
                            demand_filter_order=int(v['demand_filter_order']),
                            linearise=bool(v['linearise']), feedforward=bool(v['feedforward']),
+                           gravity_compensation=bool(v['gravity_compensation']),
                            u_limit_v=float(v['u_limit_v']), velocity_filter_hz=float(v['velocity_filter_hz']))
 
     def _on_set(self, params):
@@ -185,6 +189,15 @@ class ServoNode(Node):
         q = self._ordered(msg, 'position')
         if q is None:
             self._warn('joints', f'refused joint_states: need finite positions for {", ".join(JOINT_NAMES)}')
+            return
+        # An angle far outside the joint's range is a sensor fault: it would wind up the velocity
+        # estimate and the controller state (to Inf and NaN) and drive the valves on garbage.
+        lo, hi = self.model.lower - ANGLE_MARGIN_RAD, self.model.upper + ANGLE_MARGIN_RAD
+        outside = np.nonzero((q < lo) | (q > hi))[0]
+        if outside.size:
+            i = int(outside[0])
+            self._warn('joints_range', f'refused joint_states: {JOINT_NAMES[i]} = {q[i]:.6g} rad, outside '
+                                       f'[{lo[i]:.3f}, {hi[i]:.3f}] rad (joint limits +- {ANGLE_MARGIN_RAD} rad)')
             return
         self.last_q = q
         key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
