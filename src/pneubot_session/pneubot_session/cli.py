@@ -1,22 +1,21 @@
-"""The ./pneubot subcommands that live in pneubot_session: demo, and honest stubs for the rest.
+"""The ./pneubot subcommands that live in pneubot_session.
 
 ``demo`` runs the main job on the simulator: the whole graph (sim, servo,
-admittance, trajectory, and the recorder when it is built) with one of the
-paper's impedance tests, the simulated patient pushing in a circle; it resets
-the safety latch once commands flow, tares the force sensor, starts the
-therapy trajectory, shows progress, stops everything, and writes a figure and
-the tracking numbers of the session.
+admittance, trajectory, recorder) with one of the paper's impedance tests, the
+simulated patient pushing in a circle; it resets the safety latch once
+commands flow, tares the force sensor, starts the therapy trajectory, shows
+progress, stops everything, and writes the session report of the recorded bag.
+
+``record``, ``report``, ``replay``, ``recover``, ``impedance`` and ``status``
+are the session tools (issue 6); ``bench`` is in bench.py (issue 8).
 """
 from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import os
 import sys
 import time
-
-import numpy as np
 
 __all__ = ['main']
 
@@ -24,15 +23,7 @@ PRESETS = {  # the paper's Section 6 table: K (N/m), C (N.s/m), force amplitude 
     'test1': (50.0, 50.0, 8.0), 'test2': (170.0, 50.0, 8.0), 'test3': (50.0, 170.0, 8.0),
     'test4': (250.0, 250.0, 15.0), 'test5': (130.0, 130.0, 12.0),
 }
-MISSING = {
-    'record': 'the recorder command (issue 6)',
-    'report': 'the session report (issue 6)',
-    'replay': 'replay (issue 6)',
-    'recover': 'recover (issue 6)',
-    'impedance': 'the impedance helper (issue 6)',
-    'status': 'the status helper (issue 6)',
-    'bench': 'the benchmark (issue 8)',
-}
+MISSING = {}
 
 
 def _scripts():
@@ -55,11 +46,9 @@ def demo(argv):
               file=sys.stderr)
         return 2
     import rclpy
-    from geometry_msgs.msg import PointStamped
-    from sensor_msgs.msg import JointState
 
-    from pneubot_msgs.msg import AdmittanceState, SafetyStatus, ValveCommand, ValveState
-    from pneubot_session.graph import LATCHED, GraphWatcher
+    from pneubot_msgs.msg import AdmittanceState, ValveCommand
+    from pneubot_session.graph import GraphWatcher
     from pneubot_session.launcher import Launcher, ROOT, runner_command
 
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime('%Y%m%dT%H%M%SZ')
@@ -84,7 +73,12 @@ def demo(argv):
     print(f'pneubot demo: preset {args.preset} (K = {k:g} N/m, C = {c:g} N·s/m, push ±{amp:g} N), '
           f'{"lockstep" if args.lockstep else "realtime"}, {args.duration:g} s; output {out}', flush=True)
     log = open(os.path.join(out, 'nodes.log'), 'w', encoding='utf-8')
-    rows = {'state': [], 'truth': [], 'safety': []}
+    span = {'first': None, 'last': None}     # admittance/state stamps: the session clock for the progress
+
+    def on_state(msg):
+        span['first'] = span['first'] or msg.header.stamp
+        span['last'] = msg.header.stamp
+
     with Launcher(prefix_output=True, out=log) as launch:
         for name, argv_ in nodes.items():
             launch.start(name, argv_)
@@ -106,17 +100,14 @@ def demo(argv):
             watcher.spin_for(1.0)
             ok, msg = watcher.trigger('admittance/tare')
             print(f'pneubot demo: tare: {msg}', flush=True)
-            node = watcher.node
-            node.create_subscription(AdmittanceState, 'admittance/state', lambda m: rows['state'].append(m), 50)
-            node.create_subscription(JointState, 'sim/ground_truth', lambda m: rows['truth'].append(m), 50)
-            node.create_subscription(SafetyStatus, 'safety/status', lambda m: rows['safety'].append(m), LATCHED)
+            watcher.node.create_subscription(AdmittanceState, 'admittance/state', on_state, 50)
             ok, msg = watcher.trigger('therapy/start')
             print(f'pneubot demo: therapy start: {msg}', flush=True)
             t0 = time.monotonic()
             last = -1
             while True:
                 watcher.spin_for(0.2)
-                t_sess = _session_time(rows['state'])
+                t_sess = _session_time(span['first'], span['last'])
                 if t_sess >= args.duration or time.monotonic() - t0 > args.duration * 4 + 30:
                     break
                 pct = int(100 * t_sess / args.duration)
@@ -133,69 +124,179 @@ def demo(argv):
             rclpy.try_shutdown()
             launch.stop_all(grace_s=3.0)
             log.close()
-    summary = _summarise(rows, out, args)
-    print(json.dumps(summary, indent=2))
-    print(f'pneubot demo: figure {os.path.join(out, "demo.png")}, numbers {os.path.join(out, "summary.json")}'
-          + (f', bag {os.path.join(out, "bag")}' if has_recorder else ' (no recorder built yet: no bag)'))
+    if not has_recorder:
+        print('pneubot demo: no recorder (scripts/run_recorder.py is missing): no bag, no report', file=sys.stderr)
+        return 1
+    return _demo_report(os.path.join(out, 'bag'), out)
+
+
+def _session_time(first, last):
+    if first is None or last is None:
+        return 0.0
+    return (last.sec - first.sec) + (last.nanosec - first.nanosec) * 1e-9
+
+
+def _demo_report(bag, out):
+    """Recover a split the recorder could not close in time, then write the report into ``out``."""
+    from pneubot_session import recover as recover_mod
+    from pneubot_session.report import ReportError, make_report
+    try:
+        for r in recover_mod.recover(bag):
+            print(f'pneubot demo: the recorder did not close its last split; recovered: {r.summary()}')
+        rep = make_report(bag, out_dir=out)
+    except (recover_mod.RecoverError, ReportError) as err:
+        print(f'pneubot demo: no report: {err}', file=sys.stderr)
+        return 1
+    n = rep.numbers
+    tr = n.get('tracking', {})
+    if tr:
+        print(f'pneubot demo: RMS tracking error x {tr["rms_error_mm"]["x"]} mm, y {tr["rms_error_mm"]["y"]} mm; '
+              f'impedance fidelity x {tr["impedance_fidelity"]["x"]}, y {tr["impedance_fidelity"]["y"]}')
+    if rep.missing:
+        print(f'pneubot demo: missing from the bag: {", ".join(rep.missing)}')
+    print(f'pneubot demo: bag {bag}')
+    print(f'pneubot demo: report {rep.markdown} (numbers {rep.json})')
+    print('pneubot demo: figures ' + ', '.join(str(f) for f in rep.figures))
     return 0
 
 
-def _session_time(states):
-    if len(states) < 2:
-        return 0.0
-    s0, s1 = states[0].header.stamp, states[-1].header.stamp
-    return (s1.sec - s0.sec) + (s1.nanosec - s0.nanosec) * 1e-9
+# ---------------------------------------------------------------------------- session tools
+_PARAM_SET = 'ros2 param set /pneubot_admittance stiffness.y 170.0'
+_TOPIC_HZ = 'ros2 topic hz /joint_states'
 
 
-def _summarise(rows, out, args):
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+def record(argv):
+    """``pneubot record``: run the recorder (scripts/run_recorder.py) until Ctrl-C."""
+    p = argparse.ArgumentParser(
+        prog='pneubot record',
+        description='Record the running graph (every topic, /parameter_events, /rosout) as a session folder '
+                    'of rosbag2 splits, until Ctrl-C. A full ROS 2 install would use: '
+                    'ros2 bag record -a -s mcap -d 60 -o DIR (without the session.yaml and patient id).')
+    p.add_argument('--out', default=None, help='session folder (default sessions/<UTC date-time>)')
+    p.add_argument('--patient', default=None, help='pseudonymous patient id, e.g. P0042 (no names)')
+    p.add_argument('--preset', default=None, help='impedance preset of the session, e.g. test1')
+    p.add_argument('--split-s', type=float, default=None, help='length of one split, s (default 60)')
+    p.add_argument('--storage', choices=('mcap', 'sqlite3'), default=None)
+    p.add_argument('--sim-time', action='store_true', help='stamp with /clock (a lockstep graph)')
+    args, extra = p.parse_known_args(argv)
+    from pneubot_session.launcher import ROOT, runner_command
+    from pneubot_session.sessionmeta import SessionMetaError, utc_stamp, validate_patient_id
+    try:
+        validate_patient_id(args.patient)
+    except SessionMetaError as err:
+        print(f'pneubot record: {err}', file=sys.stderr)
+        return 2
+    out = os.path.abspath(args.out or os.path.join(ROOT, 'sessions', utc_stamp()))
+    ros = ['-p', f'out_dir:={out}']
+    for name, value in (('patient_id', args.patient), ('preset', args.preset), ('split_s', args.split_s),
+                        ('storage', args.storage)):
+        if value is not None:
+            ros += ['-p', f'{name}:={value}']
+    if args.sim_time:
+        ros += ['-p', 'use_sim_time:=true']
+    argv_ = runner_command('run_recorder.py', '--ros-args', *ros, *extra)
+    print(f'pneubot record: recording to {out} until Ctrl-C', flush=True)
+    import signal
+    import subprocess
+    # Its own session: the one SIGINT it gets is ours, so a second one cannot cut its close short.
+    proc = subprocess.Popen(argv_, start_new_session=True)
+    signal.signal(signal.SIGTERM, lambda *_: proc.send_signal(signal.SIGTERM))
+    try:
+        return proc.wait()
+    except KeyboardInterrupt:
+        proc.send_signal(signal.SIGINT)      # the recorder closes its split on SIGINT
+        try:
+            return proc.wait(timeout=15.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            print(f'pneubot record: the recorder did not stop; ./pneubot recover {out} rebuilds its last split',
+                  file=sys.stderr)
+            return 1
 
-    st = rows['state']
-    if not st:
-        return {'error': 'no admittance state received'}
-    t = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in st])
-    t -= t[0]
-    ref = np.array([[m.reference.x, m.reference.y] for m in st])
-    off = np.array([[m.offset.x, m.offset.y] for m in st])
-    meas = np.array([[m.measured.x, m.measured.y] for m in st])
-    force = np.array([[m.force_task.x, m.force_task.y] for m in st])
-    want = ref + off
-    err = meas - want
-    rms = np.sqrt(np.mean(err ** 2, axis=0))
-    fidelity = rms / np.maximum(np.sqrt(np.mean((off - off.mean(axis=0)) ** 2, axis=0)), 1e-9)
-    summary = {
-        'preset': args.preset, 'samples': len(st), 'duration_s': float(t[-1]),
-        'rms_error_mm': {'x': float(rms[0] * 1e3), 'y': float(rms[1] * 1e3)},
-        'worst_error_mm': {'x': float(np.max(np.abs(err[:, 0])) * 1e3), 'y': float(np.max(np.abs(err[:, 1])) * 1e3)},
-        'impedance_fidelity': {'x': float(fidelity[0]), 'y': float(fidelity[1])},
-        'force_range_n': [float(force.min()), float(force.max())],
-        'safety_events': [{'state': int(m.state), 'reason': m.reason} for m in rows['safety']],
-        'note': 'measured = the end-point from the measured joint angles (admittance/state)',
-    }
-    fig, axes = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
-    for i, axis in enumerate(('x (vertical)', 'y (reach)')):
-        ax = axes[i]
-        ax.plot(t, ref[:, i] * 1e3, label='trajectory')
-        ax.plot(t, want[:, i] * 1e3, label='trajectory + impedance offset')
-        ax.plot(t, meas[:, i] * 1e3, label='actual', lw=0.8)
-        ax.set_ylabel(f'task {axis} (mm)')
-        ax.legend(loc='upper right', fontsize=8)
-        ax.grid(True, alpha=0.3)
-    axes[2].plot(t, force[:, 0], label='Fx')
-    axes[2].plot(t, force[:, 1], label='Fy')
-    axes[2].set_ylabel('force (N)')
-    axes[2].set_xlabel('time (s)')
-    axes[2].legend(loc='upper right', fontsize=8)
-    axes[2].grid(True, alpha=0.3)
-    k, c, amp = PRESETS[args.preset]
-    fig.suptitle(f'pneubot demo session, {args.preset}: K = {k:g} N/m, C = {c:g} N·s/m, push ±{amp:g} N')
-    fig.tight_layout()
-    fig.savefig(os.path.join(out, 'demo.png'), dpi=110)
-    with open(os.path.join(out, 'summary.json'), 'w', encoding='utf-8') as f:
-        json.dump(summary, f, indent=2)
-    return summary
+
+def _ros_session(name):
+    import rclpy
+
+    from pneubot_session.graph import GraphWatcher
+    rclpy.init(args=['--ros-args', '--disable-rosout-logs'])
+    return GraphWatcher(name)
+
+
+def _close(watcher):
+    import rclpy
+    watcher.close()
+    rclpy.try_shutdown()
+
+
+def impedance(argv):
+    """``pneubot impedance``: set K/C on the running admittance node."""
+    p = argparse.ArgumentParser(
+        prog='pneubot impedance',
+        description='Set the stiffness K and/or damping C of the running admittance node through its standard '
+                    'SetParameters service, and print what it accepted or its reason for refusing. Exit 0: '
+                    'accepted; 1: refused; 2: the node is not there. A full ROS 2 install would use: '
+                    f'{_PARAM_SET} (and ros2 param get /pneubot_admittance stiffness.y).')
+    p.add_argument('--stiffness', type=float, default=None, help='K, N/m (range [0, 500])')
+    p.add_argument('--damping', type=float, default=None, help='C, N·s/m (range [10, 500])')
+    p.add_argument('--axis', choices=('x', 'y', 'both'), default='both', help='task axis (default both)')
+    p.add_argument('--node', default='pneubot_admittance', help='admittance node name')
+    p.add_argument('--timeout', type=float, default=5.0, help='s to wait for the node (default 5)')
+    args = p.parse_args(argv)
+    from pneubot_session.tools import ToolError, set_impedance
+    watcher = _ros_session('pneubot_impedance_cli')
+    try:
+        result = set_impedance(watcher, args.stiffness, args.damping, args.axis, args.node, args.timeout)
+    except ToolError as err:
+        print(f'pneubot impedance: {err}', file=sys.stderr)
+        return 2
+    finally:
+        _close(watcher)
+    for line in result.lines():
+        print(f'pneubot impedance: {line}', file=sys.stdout if result.ok else sys.stderr)
+    return result.exit_code
+
+
+def status(argv):
+    """``pneubot status``: nodes, safety state, K/C and topic rates."""
+    p = argparse.ArgumentParser(
+        prog='pneubot status',
+        description='Print which of the DESIGN.md nodes are up, the safety state and reason (latched '
+                    '/safety/status), K/C in force (get_parameters on /pneubot_admittance) and topic rates '
+                    'measured by subscribing. A full ROS 2 install would use: ros2 node list; '
+                    'ros2 topic echo --once /safety/status; ros2 param get /pneubot_admittance stiffness.y; '
+                    f'{_TOPIC_HZ}.')
+    p.add_argument('--sample', type=float, default=2.0, help='s over which rates are measured (default 2)')
+    p.add_argument('--timeout', type=float, default=2.0, help='s to wait for answers (default 2)')
+    args = p.parse_args(argv)
+    from pneubot_session.tools import format_status, graph_status
+    watcher = _ros_session('pneubot_status_cli')
+    try:
+        watcher.spin_for(0.5)   # let discovery fill the graph
+        report = graph_status(watcher, args.sample, args.timeout)
+    finally:
+        _close(watcher)
+    print(format_status(report))
+    return 0
+
+
+def report(argv):
+    from pneubot_session.report import main as report_main
+    return report_main(argv)
+
+
+def replay(argv):
+    from pneubot_session.replay import main as replay_main
+    return replay_main(argv)
+
+
+def recover(argv):
+    from pneubot_session.recover import main as recover_main
+    return recover_main(argv)
+
+
+COMMANDS = {'demo': demo, 'record': record, 'report': report, 'replay': replay, 'recover': recover,
+            'impedance': impedance, 'status': status}
 
 
 def main(argv=None):
@@ -205,8 +306,11 @@ def main(argv=None):
               file=sys.stderr)
         return 2
     cmd, rest = argv[0], argv[1:]
-    if cmd == 'demo':
-        return demo(rest)
+    if cmd == 'bench':
+        from pneubot_session.bench import main as bench_main
+        return bench_main(rest)
+    if cmd in COMMANDS:
+        return COMMANDS[cmd](rest)
     if cmd in MISSING:
         print(f'pneubot {cmd}: not built yet: {MISSING[cmd]} is still open', file=sys.stderr)
         return 2

@@ -1,0 +1,108 @@
+"""The benchmark's floor logic, its signal figures, and one fast experiment on the simulator."""
+import math
+
+import numpy as np
+import pytest
+
+from pneubot_session.bench import (
+    Bench, BenchError, Check, Experiment, ImpedanceLoop, Row, exit_code, exp_identification, hf_rms,
+    render_table, rise_time_interp)
+
+
+@pytest.mark.parametrize('value, op, limit, passed', [
+    (1.99, '<=', 2.0, True), (2.0, '<=', 2.0, True), (2.01, '<=', 2.0, False),
+    (0.1, '<', 0.1, False), (0.0999, '<', 0.1, True),
+    (3.0, '>=', 3.0, True), (2.99, '>=', 3.0, False), (20.0, '>', 20.0, False),
+    (math.nan, '<=', 5.0, False), (math.inf, '>=', 20.0, False), (None, '<=', 5.0, False),   # not measured: not met
+])
+def test_a_check_passes_exactly_when_the_value_meets_its_floor(value, op, limit, passed):
+    c = Check('figure', value, op, limit, 'mm')
+    assert c.passed is passed
+    assert c.verdict == ('PASS' if passed else 'FAIL')
+
+
+def test_a_check_refuses_an_unknown_comparison():
+    with pytest.raises(BenchError, match="op = '=='"):
+        Check('figure', 1.0, '==', 1.0)
+
+
+def test_one_failed_floor_makes_the_exit_code_non_zero_and_shows_fail_with_the_numbers():
+    ok = Experiment(1, 'one', rows=[Row('a', '1.0', '', Check('a', 1.0, '<=', 2.0, 'points'))])
+    bad = Experiment(2, 'two', rows=[Row('b', '7.3', '5', Check('worst error', 7.3, '<=', 5.0, 'mm')),
+                                     Row('c', 'info only')])
+    skipped = Experiment(8, 'eight', skipped='full run only')
+    assert exit_code([ok, skipped]) == 0
+    assert exit_code([ok, bad, skipped]) == 1
+    table = render_table([ok, bad, skipped])
+    line = [ln for ln in table.splitlines() if ln.startswith('| 2 | b ')][0]
+    assert '7.3' in line and '<= 5.00 mm' in line and line.rstrip().endswith('FAIL |')
+    assert 'skipped: full run only' in table
+    assert render_table([ok], markdown=False).splitlines()[2].rstrip().endswith('PASS')
+
+
+def test_rise_time_is_interpolated_between_samples():
+    # First order, tau = 0.1 s, sampled at 100 Hz: 10-90 % rise = tau ln 9 = 219.7 ms.
+    t = np.arange(0.0, 1.0, 0.01)
+    y = 1.0 - np.exp(-t / 0.1)
+    assert rise_time_interp(t, y, 0.0, 1.0) == pytest.approx(0.1 * math.log(9.0), abs=1e-3)
+    assert rise_time_interp(t, 0.5 * y, 0.0, 1.0) == math.inf       # never reaches 90 %
+
+
+def test_high_frequency_rms_keeps_chatter_and_drops_the_slow_signal():
+    t = np.arange(0.0, 4.0, 0.01)
+    assert hf_rms(np.sin(2 * np.pi * 25.0 * t), 0.01) == pytest.approx(1 / math.sqrt(2), rel=0.02)
+    assert hf_rms(np.sin(2 * np.pi * 1.0 * t), 0.01) < 0.01
+
+
+@pytest.fixture(scope='module')
+def bench(tmp_path_factory):
+    return Bench(quick=True, out=str(tmp_path_factory.mktemp('bench')), seed=0)
+
+
+def test_identification_experiment_recovers_the_papers_joint3_model(bench):
+    exp = exp_identification(bench)
+    print({k: exp.data[k] for k in ('a1', 'a2', 'b2')})
+    assert exp.data['a1'] == pytest.approx(-1.76, abs=0.03)
+    assert exp.data['a2'] == pytest.approx(0.76, abs=0.03)
+    assert exp.data['b2'] == pytest.approx(0.0845, rel=0.10)
+    assert [c.passed for c in exp.checks] == [True, True, True]
+    assert (bench.figures_dir and exp.figures == ['fig_identification.png'])
+
+
+def test_impedance_loop_renders_a_spring_under_a_constant_push(bench):
+    """K = 100 N/m, C = 50 N·s/m, 10 N along task y: the end-point settles 0.10 m further out."""
+    from pneubot_sim.batch import run_scenario
+    model = bench.model
+    plant = bench.plant({'crosstalk_enabled': False})
+    hold = np.asarray(model.home_xy, dtype=float)
+    loop = ImpedanceLoop(model, bench.servo_config(controller='pole_placement'), 100.0, 50.0, plant.dt_control,
+                         lambda t: hold, 0.5, bench.mapping)
+    push = np.array([0.0, 10.0, 0.0])
+    out = run_scenario(plant, loop, 4.5, extra_force=lambda t: push if t >= 0.5 else np.zeros(3))
+    offset = np.array(loop.log['offset'])
+    moved = out['endpoint'][-50:].mean(axis=0) - hold
+    print(f'offset {offset[-1] * 1e3} mm, end-point moved {moved * 1e3} mm, tare {loop.tare.reason}')
+    assert loop.tare.ok
+    assert offset[-1, 1] == pytest.approx(0.10, rel=0.03)       # F / K, after 8 time constants C / K
+    assert abs(offset[-1, 0]) < 0.005
+    assert moved[1] == pytest.approx(offset[-1, 1], abs=0.005)  # the robot follows its offset
+    assert abs(moved[0]) < 0.005
+
+
+def test_loop_stats_counts_skipped_unanswered_and_late_samples_and_ignores_jitter():
+    from pneubot_session.bench import loop_stats
+    dt_ns = 10_000_000
+    stamps = [k * dt_ns for k in range(200)]
+    stamps[50] += 7_000_000                 # a late callback followed by an on-time one: jitter, not a skip
+    del stamps[120]                          # one sample the timer skipped
+    samples = [(s, s + 1_000_000) for s in stamps]
+    commands = {s: s + 3_000_000 for s in stamps}
+    commands[stamps[80]] = stamps[80] + 15_000_000     # answered after the next sample: late
+    del commands[stamps[90]]                            # never answered
+    st = loop_stats(samples, commands, 0.01)
+    assert (st['expected'], st['skipped'], st['unanswered'], st['late']) == (200, 1, 1, 1)
+    assert st['missed_pct'] == pytest.approx(100.0 * 2 / 200)
+    assert st['latency_ms']['p50'] == pytest.approx(3.0)
+    assert st['latency_ms']['max'] == pytest.approx(15.0)
+    assert st['one_way_ms']['p50'] == pytest.approx(1.0)
+    assert st['period_ms']['max'] == pytest.approx(20.0)     # around the skipped sample
