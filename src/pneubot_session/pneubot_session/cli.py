@@ -56,8 +56,9 @@ def demo(argv):
     os.makedirs(out, exist_ok=True)
     sim_time = ['-p', 'use_sim_time:=true'] if args.lockstep else []
     nodes = {
-        'pneubot_sim': runner_command('run_sim.py', '--ros-args', '-p', 'patient.kind:=circle',
-                                      '-p', f'patient.amplitude_n:={amp}', '-p', 'patient.start_s:=4.0',
+        # The patient's push comes from this script on sim/patient_wrench, from the therapy start
+        # on (so the tare before it sees a still handle).
+        'pneubot_sim': runner_command('run_sim.py', '--ros-args',
                                       *(['-p', 'clock_mode:=lockstep'] if args.lockstep else [])),
         'pneubot_servo': runner_command('run_servo.py', '--ros-args', *sim_time),
         'pneubot_admittance': runner_command('run_admittance.py', '--ros-args', '-p', f'stiffness.x:={k}',
@@ -79,6 +80,27 @@ def demo(argv):
         span['first'] = span['first'] or msg.header.stamp
         span['last'] = msg.header.stamp
 
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import JointState
+
+    from pneubot_sim.patient import Patient, PatientConfig
+    patient = Patient(PatientConfig(kind='circle', amplitude_n=amp, frequency_hz=0.5, ramp_s=1.0))
+    push = {'t0': None, 'on': False, 'samples': 0}
+
+    def on_sample(msg):
+        # One push value per sensor sample, on the sample's clock: the paper's circular push.
+        push['samples'] += 1
+        if not push['on']:
+            return
+        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        push['t0'] = t if push['t0'] is None else push['t0']
+        f = patient.scripted(t - push['t0'])
+        w = WrenchStamped()
+        w.header.stamp = msg.header.stamp
+        w.header.frame_id = 'task'
+        w.wrench.force.x, w.wrench.force.y = float(f[0]), float(f[1])
+        push_pub.publish(w)
+
     with Launcher(prefix_output=True, out=log) as launch:
         for name, argv_ in nodes.items():
             launch.start(name, argv_)
@@ -93,16 +115,24 @@ def demo(argv):
             if watcher.wait_for_message(ValveCommand, 'valve_command', 15.0) is None:
                 print('pneubot demo: no valve command within 15 s', file=sys.stderr)
                 return 1
+            push_pub = watcher.node.create_publisher(WrenchStamped, 'sim/patient_wrench', 10)
+            watcher.node.create_subscription(JointState, 'joint_states', on_sample, 50)
+            if has_recorder:
+                # Everything the session shows must be in the bag: wait until the recorder listens.
+                watcher.spin_until(lambda: watcher.node.count_subscribers('ft_sensor/wrench') >= 2 and
+                                   watcher.node.count_subscribers('admittance/state') >= 2, 15.0)
             ok, msg = watcher.trigger('safety/reset')
             print(f'pneubot demo: safety reset: {msg}', flush=True)
             if not ok:
                 return 1
-            watcher.spin_for(1.0)
+            n0 = push['samples']
+            watcher.spin_until(lambda: push['samples'] - n0 >= 80, 30.0)   # 0.8 s of samples to tare on
             ok, msg = watcher.trigger('admittance/tare')
             print(f'pneubot demo: tare: {msg}', flush=True)
             watcher.node.create_subscription(AdmittanceState, 'admittance/state', on_state, 50)
             ok, msg = watcher.trigger('therapy/start')
             print(f'pneubot demo: therapy start: {msg}', flush=True)
+            push['on'] = True
             t0 = time.monotonic()
             last = -1
             while True:
