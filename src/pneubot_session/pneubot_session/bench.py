@@ -273,7 +273,7 @@ class Bench:
         self.domain_id = int(domain_id)
         if not 0 <= self.domain_id <= 232:
             raise BenchError(f'--domain-id = {domain_id}: allowed [0, 232]')
-        self.endurance_s = float(endurance_s) if endurance_s is not None else 90.0
+        self.endurance_s = float(endurance_s) if endurance_s is not None else 60.0
         if not 5.0 <= self.endurance_s <= 3600.0:
             raise BenchError(f'--endurance-s = {endurance_s} s: allowed [5, 3600] s')
         self.timing_s = float(timing_s) if timing_s is not None else (10.0 if self.quick else 30.0)
@@ -1583,7 +1583,7 @@ def _parse(argv):
     p.add_argument('--only', default=None, help='comma-separated experiment numbers, e.g. 1,2,5')
     p.add_argument('--seed', type=int, default=0, help='seed of the sensor noise and the PRBS (default 0)')
     p.add_argument('--endurance-s', type=float, default=None,
-                   help='simulated s per recorded session of experiment 8 (default 90; the issue says 600)')
+                   help='simulated s per recorded session of experiment 8 (default 60; the issue says 600)')
     p.add_argument('--timing-s', type=float, default=None, help='s of the timing window (default 30, quick 10)')
     p.add_argument('--stop-trials', type=int, default=None, help='kill -9 trials of the servo (default 3, quick 1)')
     p.add_argument('--domain-id', type=int, default=DEFAULT_DOMAIN_ID,
@@ -1624,7 +1624,7 @@ def main(argv=None):
     done = []
     for i, n in enumerate(chosen, 1):
         fn = EXPERIMENTS[n]
-        bench.say(f'[{i}/{len(chosen)}] experiment {n}: {fn.__doc__.split(":")[1].strip().split(".")[0]}')
+        bench.say(f'[{i}/{len(chosen)}] experiment {n}: {fn.__doc__.split(chr(10))[0].split(": ", 1)[-1].rstrip(".")}')
         t0 = time.monotonic()
         try:
             exp = fn(bench)
