@@ -3,7 +3,7 @@
 # PID gains: ISTE Nelder-Mead on the simulator's +0.2 rad step (kp bounded to 0.45 V/rad so a
 # 0.2 rad step does not saturate the valves), plus a small integral gain for the residual gravity.
 # Pole-placement models: identified on the simulator at 100 Hz by ./pneubot identify (ARX, two A
-# coefficients, one B coefficient, delay 2); joint3 matches the paper's Eq. (1).
+# coefficients, two B coefficients, delay 2); with one B coefficient joint3 matches the paper's Eq. (1).
 pneubot_servo:
   ros__parameters:
     rate_hz: 100.0
@@ -21,12 +21,14 @@ pneubot_servo:
       joint3: {kp: 0.45, ki: 0.5, kd: 0.0}
     pole_placement:
       sample_time: 0.01
-      pole_re: 0.5                      # the paper used 0.3 +- 0.05j: with one sample of realtime jitter it
-                                        # saturates 18 % of the time and drifts 9 mm at rest (README)
-      pole_im: 0.1
+      pole_re: 0.3                      # the paper's closed-loop poles 0.3 +- 0.05j
+      pole_im: 0.05
       integral: false                   # with the paper's fast poles the integral design's R has a root
                                         # outside the unit circle (-1.47): it chatters on the sim; see README
       antiwindup: true
-      joint1: {a: [-1.8704, 0.8738], b: [0.0285], delay: 2}
-      joint2: {a: [-1.8921, 0.8926], b: [0.0184], delay: 2}
-      joint3: {a: [-1.7591, 0.7589], b: [0.0859], delay: 2}
+      # ./pneubot identify --joint J --nb 2: two B coefficients (z^-2, z^-3). The paper's one-b form
+      # (joint3: a -1.7591 0.7589, b 0.0859) misses the hold's half sample, and the paper's fast
+      # poles designed on it limit-cycle on the simulator; designed on these they do not.
+      joint1: {a: [-1.7917, 0.7914], b: [0.0118, 0.0277], delay: 2}
+      joint2: {a: [-1.8430, 0.8437], b: [0.0063, 0.0166], delay: 2}
+      joint3: {a: [-1.5826, 0.5824], b: [0.0446, 0.0734], delay: 2}

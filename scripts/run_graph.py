@@ -122,6 +122,13 @@ def main(argv=None):
                         print('pneubot up: no valve command within 10 s; not resetting the '
                               'safety latch', file=sys.stderr)
                     else:
+                        if 'admittance' in names:
+                            # Tare on the still, latched arm first: an untared sensor bias would
+                            # make the impedance filter creep (1 N is 20 mm at K = 50 N/m).
+                            watcher.spin_for(0.8)
+                            ok, msg = watcher.trigger('admittance/tare')
+                            print(f'pneubot up: /admittance/tare -> {"OK" if ok else "refused"}: {msg}',
+                                  flush=True)
                         ok, msg = watcher.trigger('safety/reset')
                         print(f'pneubot up: /safety/reset -> {"OK" if ok else "refused"}: {msg}',
                               flush=True)

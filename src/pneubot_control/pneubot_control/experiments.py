@@ -114,14 +114,24 @@ class StepResult:
 
 
 def rise_time(t, y, y0, y1):
-    """10-90 % rise time (s) of y from y0 to y1; inf when never reached."""
-    span = y1 - y0
-    frac = (y - y0) / span
-    i10 = np.argmax(frac >= 0.1) if np.any(frac >= 0.1) else None
-    i90 = np.argmax(frac >= 0.9) if np.any(frac >= 0.9) else None
-    if i10 is None or i90 is None:
+    """10-90 % rise time (s) of y from y0 to y1, the crossings interpolated between samples; inf if never."""
+    frac = (np.asarray(y, dtype=float) - y0) / (y1 - y0)
+    t = np.asarray(t, dtype=float)
+
+    def crossing(level):
+        above = np.nonzero(frac >= level)[0]
+        if above.size == 0:
+            return None
+        i = above[0]
+        if i == 0:
+            return float(t[0])
+        f0, f1 = frac[i - 1], frac[i]
+        return float(t[i - 1] + (level - f0) / (f1 - f0) * (t[i] - t[i - 1]))
+
+    t10, t90 = crossing(0.1), crossing(0.9)
+    if t10 is None or t90 is None:
         return float('inf')
-    return float(t[i90] - t[i10])
+    return t90 - t10
 
 
 def step_response(config: ServoConfig, joint='joint3', step_rad=0.2, about_rad=None, duration_s=2.0,

@@ -29,6 +29,7 @@ from pneubot_msgs.msg import SafetyStatus, ServoState, ValveCommand
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 ANGLE_MARGIN_RAD = 0.5   # rad, a measured angle this far beyond a joint limit is refused
+DEMAND_AHEAD_S = 0.05    # s, a joint demand stamped further after the newest joint state is refused
 
 
 def _desc(text, lo=None, hi=None, read_only=False, integer=False):
@@ -98,6 +99,7 @@ class ServoNode(Node):
         self.safety_ok = False
         self.need_reset = True
         self.last_q = None
+        self.last_stamp_s = None    # stamp of the newest joint states used, s
         self.hold_q = None
         self.warned = {}
         self.get_logger().info(f'pneubot_servo: {self.servo.cfg.controller} at {1 / self.dt:.0f} Hz, '
@@ -175,6 +177,17 @@ class ServoNode(Node):
             tau = np.zeros(3)
         key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
         entry = (q_d, tau, _seconds(msg.header.stamp))
+        # A demand answers one of the robot's samples: not older than the newest demand (it would
+        # replace it, its age latching a stop), not ahead of the newest joint state (it would stay
+        # "newest" and be followed until real demands catch up with its stamp).
+        if self.latest_demand is not None and entry[2] < self.latest_demand[2]:
+            self._warn('demand_old', f'refused joint_demand stamped {entry[2]:.6f} s: older than the newest '
+                                     f'one, {self.latest_demand[2]:.6f} s')
+            return
+        if self.last_stamp_s is not None and entry[2] > self.last_stamp_s + DEMAND_AHEAD_S:
+            self._warn('demand_future', f'refused joint_demand stamped {entry[2]:.6f} s: '
+                                        f'{entry[2] - self.last_stamp_s:.3f} s after the newest joint state')
+            return
         self.latest_demand = entry
         self.demands[key] = entry
         if len(self.demands) > 50:
@@ -200,6 +213,7 @@ class ServoNode(Node):
                                        f'[{lo[i]:.3f}, {hi[i]:.3f}] rad (joint limits +- {ANGLE_MARGIN_RAD} rad)')
             return
         self.last_q = q
+        self.last_stamp_s = _seconds(msg.header.stamp)
         key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
         lockstep = self.get_parameter('use_sim_time').value
         # Wait for the matching demand only when someone publishes demands.
