@@ -84,8 +84,12 @@ def test_constant_push_and_live_stiffness_change(launcher, ros_context):
     finally:
         w.close()
     d1, d2 = y1 - y_ref, y2 - y_ref
-    offs = np.array([r[1] for r in rows['state'] if r[0] >= t0])
-    max_step = float(np.max(np.abs(np.diff(offs))))
+    sel = [r for r in rows['state'] if r[0] >= t0]
+    stamps = np.array([r[0] for r in sel])
+    offs = np.array([r[1] for r in sel])
+    consecutive = np.abs(np.diff(stamps) - 0.01) < 1e-6   # a message the test did not get is a gap, not a jump
+    assert consecutive.mean() > 0.9
+    max_step = float(np.max(np.abs(np.diff(offs))[consecutive]))
     print(f'10 N along y: end-point moved {d1 * 1e3:.1f} mm at K = 100 N/m (std {s1 * 1e3:.2f} mm), '
           f'{d2 * 1e3:.1f} mm at K = 200 N/m; largest one-sample change of x_i {max_step * 1e3:.2f} mm')
     assert abs(d1 - 0.10) < 0.005
