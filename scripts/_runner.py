@@ -33,4 +33,24 @@ def run(module, params=()):
         argv += ['--ros-args'] + [a for f in files for a in ('--params-file', f)]
     argv += sys.argv[1:]
     main = importlib.import_module(module).main
-    return main(argv)
+    try:
+        return main(argv)
+    except Exception as exc:  # noqa: BLE001 - only ROS's own argument and parameter errors, below
+        if not _user_error(exc):
+            raise
+        # A user's parameter file or -p value that rcl cannot parse or the node cannot take: say
+        # which files were read and what is wrong, not a traceback.
+        given = [a for i, a in enumerate(argv) if i and argv[i - 1] == '--params-file']
+        print(f'{os.path.basename(sys.argv[0])}: cannot start: {exc}\n  parameter files read: '
+              f'{", ".join(given) or "none"}', file=sys.stderr)
+        import rclpy
+        rclpy.try_shutdown()
+        return 2
+
+
+def _user_error(exc):
+    """rcl's failure to parse the arguments or a parameter file, or a parameter of the wrong type."""
+    from rclpy.exceptions import ParameterException
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    return isinstance(exc, ParameterException) or (
+        isinstance(exc, _rclpy.RCLError) and ('params file' in str(exc) or 'arguments' in str(exc)))

@@ -52,6 +52,8 @@ STALE_WALL_S = 1.0             # s of wall time without a wrench: stale even if 
 STALE_CHECK_PERIOD_S = 0.1     # s, steady-clock period of the staleness check (10 Hz)
 SENSOR_FRAMES = ('', 'ft_sensor')
 TASK_FRAMES = ('', 'task')
+ANGLE_MARGIN_RAD = 0.5         # rad, a measured angle this far beyond a joint limit is refused
+MAX_FORCE_N = 1000.0           # N per axis, beyond any reading of the robot's sensor (limits.force is 60 N)
 
 
 def _desc(text, lo=None, hi=None, read_only=False):
@@ -147,6 +149,11 @@ class AdmittanceNode(Node):
             self.get_logger().warning(f'joint_states: refused non-finite angles {q.tolist()} rad',
                                       throttle_duration_sec=2.0)
             return
+        if np.any(q < self.model.lower - ANGLE_MARGIN_RAD) or np.any(q > self.model.upper + ANGLE_MARGIN_RAD):
+            self.get_logger().warning(f'joint_states: refused angles {q.tolist()} rad, beyond the joint limits '
+                                      f'by more than {ANGLE_MARGIN_RAD} rad (a sensor fault)',
+                                      throttle_duration_sec=2.0)
+            return
         self.q, self.q_stamp_ns = q, _stamp_ns(msg.header.stamp)
         pending = self.pending_wrench
         if pending is not None and self.q_stamp_ns >= _stamp_ns(pending.header.stamp):
@@ -157,6 +164,11 @@ class AdmittanceNode(Node):
         if msg.header.frame_id not in SENSOR_FRAMES:
             self.get_logger().warning(f'ft_sensor/wrench in frame {msg.header.frame_id!r} refused: '
                                       'expected ft_sensor', throttle_duration_sec=2.0)
+            return
+        f = msg.wrench.force
+        if not all(math.isfinite(v) and abs(v) <= MAX_FORCE_N for v in (f.x, f.y, f.z)):
+            self.get_logger().warning(f'ft_sensor/wrench ({f.x}, {f.y}, {f.z}) N refused: each axis finite '
+                                      f'and within +-{MAX_FORCE_N:g} N', throttle_duration_sec=2.0)
             return
         if self.q is not None and self.q_stamp_ns >= _stamp_ns(msg.header.stamp):
             self._update(msg)
@@ -206,6 +218,12 @@ class AdmittanceNode(Node):
             self.get_logger().warning(f'ft_sensor/wrench sample refused: {err}', throttle_duration_sec=2.0)
             return
         measured = o_task.actInv(o_ft).translation[:2].copy()
+        if self.safety_ok is False:
+            # Latched: follow the measured end-point with no offset, so a demand computed before
+            # this node sees the reset is already where the floating arm is (bumpless restart).
+            self.filter.reset()
+            offset = np.zeros(2)
+            self.anchor_pending = True
         if self.anchor_pending:
             self.reference, self.anchor_pending = measured.copy(), False
         try:
@@ -317,6 +335,12 @@ class AdmittanceNode(Node):
             self.filter.validate_parameters(impedance)
         except (AdmittanceConfigError, TypeError) as err:
             return SetParametersResult(successful=False, reason=str(err))
+        except (ArithmeticError, ValueError) as err:
+            # A value inside the ranges the filter cannot be computed with (mass.x = 5e-324 kg: the
+            # pole finder overflows); refuse it rather than let the exception end the node.
+            given = ', '.join(f'{prm.name} = {prm.value!r}' for prm in params)
+            return SetParametersResult(successful=False,
+                                       reason=f'{given}: refused, the impedance cannot be computed ({err})')
         return SetParametersResult(successful=True)
 
     def _post_set_parameters(self, params):

@@ -79,6 +79,9 @@ __all__ = [
 MIN_JERK_PEAK_SPEED_RATIO = 1.875
 """Peak speed of a minimum-jerk move over its mean speed, s'(1/2)."""
 
+MAX_ENTRY_S = 3600.0
+"""Longest entry (segment) whose points are checked for reachability, s: a longer one is refused."""
+
 PHASES = ('idle', 'approach', 'running', 'stopping', 'holding', 'done')
 """``TrajectoryPlayer.sample`` phases."""
 
@@ -563,6 +566,10 @@ class Trajectory:
             if key in checked:
                 continue
             checked.add(key)
+            if not seg.duration_s <= MAX_ENTRY_S:
+                raise TrajectoryError(
+                    f'lasts {seg.duration_s:g} s: allowed at most {MAX_ENTRY_S:g} s per entry',
+                    path=path, entry=_entry_label(index, seg, self.names[index]))
             n = max(2, int(math.ceil(seg.duration_s / step_s)) + 1)
             times = np.linspace(0.0, seg.duration_s, n)
             points = seg.evaluate(times, offset)[0] + anchor
@@ -599,7 +606,7 @@ def _parse_segment(index, raw, path):
     if 'type' not in raw:
         raise TrajectoryError('missing', path=path, entry=label, field='type')
     kind = raw['type']
-    if kind not in SEGMENT_TYPES:
+    if not isinstance(kind, str) or kind not in SEGMENT_TYPES:
         raise TrajectoryError(f'unknown type {kind!r}: allowed {sorted(SEGMENT_TYPES)}',
                               path=path, entry=label, field='type')
     cls, required, optional = SEGMENT_TYPES[kind]
@@ -650,6 +657,8 @@ def load_trajectory(path, reachable=None, step_s=0.02):
         text = Path(path).read_text(encoding='utf-8')
     except OSError as err:
         raise TrajectoryError(f'cannot read: {err.strerror}', path=path) from None
+    except UnicodeDecodeError as err:
+        raise TrajectoryError(f'not UTF-8 text ({err.reason} at byte {err.start})', path=path) from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as err:

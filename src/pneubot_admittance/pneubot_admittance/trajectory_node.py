@@ -13,6 +13,7 @@ Stamps: the node clock at each tick (wall time; with use_sim_time the sim's
 import os
 import sys
 
+import numpy as np
 import rclpy
 from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -108,12 +109,18 @@ class TrajectoryNode(Node):
     # ------------------------------------------------------------------ inputs
     def _on_joint_states(self, msg):
         try:
-            q = [msg.position[msg.name.index(j)] for j in JOINT_NAMES]
-            self.endpoint = self.model.fk(q)
+            q = np.array([msg.position[msg.name.index(j)] for j in JOINT_NAMES], dtype=float)
         except (ValueError, IndexError):
             self.get_logger().warning(f'joint_states: names {list(msg.name)} with {len(msg.position)} '
                                       f'positions; need {list(JOINT_NAMES)}', throttle_duration_sec=2.0)
             return
+        margin = 0.5   # rad: an angle this far beyond a joint limit (or not finite) is a sensor fault
+        if not np.all(np.isfinite(q)) or np.any(q < self.model.lower - margin) or \
+                np.any(q > self.model.upper + margin):
+            self.get_logger().warning(f'joint_states: refused angles {q.tolist()} rad (not finite, or beyond '
+                                      f'the joint limits by more than {margin} rad)', throttle_duration_sec=2.0)
+            return
+        self.endpoint = self.model.fk(q)
         if self.event_driven:
             self._publish_at(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
 

@@ -104,10 +104,13 @@ def _qos_list(text):
     """rosbags Qos list from a stored ``offered_qos_profiles`` string (v9 list or v8 codes)."""
     if not text:
         return []
-    items = yaml.safe_load(text) if isinstance(text, str) else text
-    if isinstance(items, str):  # v8 in a v9 writer's channel: a YAML string holding the list
-        items = yaml.safe_load(items)
-    return [TopicQos.from_dict(item).to_rosbags() for item in (items or [])]
+    try:
+        items = yaml.safe_load(text) if isinstance(text, str) else text
+        if isinstance(items, str):  # v8 in a v9 writer's channel: a YAML string holding the list
+            items = yaml.safe_load(items)
+        return [TopicQos.from_dict(item).to_rosbags() for item in (items or [])]
+    except (yaml.YAMLError, ValueError, TypeError, KeyError, AttributeError):
+        return []  # a damaged profile: the topic is kept, its QoS recorded as unknown
 
 
 class _Rewriter:
@@ -169,7 +172,10 @@ def _read_mcap(path, out):
     """Copy every complete record of ``path`` into ``out``; returns why reading stopped."""
     schemas = {}
     with path.open('rb') as f:
-        reader = StreamReader(f, skip_magic=False, emit_chunks=False, record_size_limit=2**32)
+        # No record is longer than the file: a cut or damaged length field ends the read instead of
+        # asking for gigabytes; chunk CRCs (where written) stop at a chunk whose bytes were damaged.
+        reader = StreamReader(f, skip_magic=False, emit_chunks=False, validate_crcs=True,
+                              record_size_limit=max(1, path.stat().st_size))
         try:
             for record in reader.records:
                 if isinstance(record, Schema):
@@ -185,7 +191,7 @@ def _read_mcap(path, out):
                     out.write(record.channel_id, record.log_time, record.data)
                 elif isinstance(record, (DataEnd, Footer)):
                     return 'the file was complete (it has its data-end record)'
-        except (McapError, EOFError, struct.error, ValueError) as err:
+        except (McapError, EOFError, struct.error, ValueError, MemoryError, OverflowError) as err:
             return f'read up to the last complete record ({type(err).__name__} at the cut)'
     return 'read to the end of the file'
 
@@ -203,7 +209,7 @@ def _read_sqlite(path, out):
             out.connect(tid, name, typ, msgdef, thash or dhash, fmt, qos)
         for tid, t_ns, data in conn.execute('SELECT topic_id, timestamp, data FROM messages ORDER BY id'):
             out.write(tid, t_ns, data)
-    except sqlite3.DatabaseError as err:
+    except (sqlite3.DatabaseError, ValueError) as err:  # ValueError: a damaged text column (not UTF-8)
         return f'read the committed rows up to a database error ({err})'
     finally:
         conn.close()

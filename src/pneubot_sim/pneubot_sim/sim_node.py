@@ -10,7 +10,9 @@ Clock modes: ``realtime`` (a wall-clock timer at the control rate) and
 like the current sample arrives; a wall-clock timeout latches a stop).
 """
 import os
+import re
 import sys
+import time
 
 import numpy as np
 import rclpy
@@ -37,6 +39,7 @@ from pneubot_sim.plant import Plant, SimConfigError, load_plant_config
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+STAMP_SLACK_S = 0.001   # s, a command stamped later than now by more than this is refused
 
 
 def _stamp(t_s):
@@ -75,6 +78,8 @@ class SimNode(Node):
         p('patient.force_y_n', 0.0, _desc('N, constant force along task y', -100.0, 100.0, read_only=True))
         p('patient.start_s', 0.0, _desc('s, simulated time the scripted force starts', 0.0, 1e6, read_only=True))
         p('inject_sensor_gap_s', 0.0, _desc('s, set to silence the sensors for this long (fault injection)', 0.0, 60.0))
+        p('inject_cycle_delay_s', 0.0, _desc('s, realtime only: each control cycle takes this much longer (fault '
+                                             'injection: above half a period every cycle is late); 0 = off', 0.0, 0.5))
         try:
             safety_file = yaml.safe_load(open(self.get_parameter('safety_config_file').value, encoding='utf-8'))
             base = SafetyConfig.from_dict(safety_file or {})
@@ -139,7 +144,8 @@ class SimNode(Node):
         self.qd_est = np.zeros(3)
         self.saturation_count = 0
         self.refused_count = 0
-        self.shape_refused = 0  # malformed commands refused here, before the safety module
+        self.late_count = 0
+        self.shape_refused = 0  # malformed or stale-stamped commands refused here, before the safety module
         self.last_warn = {}
         self.last_output = None
         self._publish_status(SafetyState.NOT_STARTED, 'not started', 'pneubot_sim')
@@ -166,8 +172,15 @@ class SimNode(Node):
     def _tick(self):
         now = self._now()
         late = self.last_output is not None and now - self.last_output > 1.5 * self.dt
+        if late:
+            self.late_count += 1
+            self._warn('late', f'late control cycle: {(now - self.last_output) * 1e3:.0f} ms since the previous '
+                               f'(period {self.dt * 1e3:.0f} ms); {self.late_count} late since start')
         self.last_output = now
         self._cycle(now, late)
+        delay_s = self.get_parameter('inject_cycle_delay_s').value
+        if delay_s > 0.0:
+            time.sleep(delay_s)   # fault injection only: the cycle overruns, as on an overloaded machine
 
     def _cycle(self, now, late=False):
         # 1. the last period, with the output the safety module chose for it
@@ -185,8 +198,10 @@ class SimNode(Node):
         fresh = samples_fresh(now, [self.last_sample_t], self.safety.config.sensor_timeout_s)
         endpoint = None if q is None else self.model.fk_planar(q[1], q[2])
         force = 0.0 if sample is None else float(np.linalg.norm(sample.force_sensor))
+        # In a sensor gap the velocity is unknown: no damping on a stale estimate (it would drive the arm).
+        qd_est = self.qd_est if sample is not None else np.zeros(3)
         out = self.safety.step(SafetyInputs(now_s=now, q=q if q is not None else self.prev_q,
-                                            qd_est=self.qd_est, endpoint_xy=endpoint if endpoint is not None else (
+                                            qd_est=qd_est, endpoint_xy=endpoint if endpoint is not None else (
                                                 self.model.fk_planar(self.prev_q[1], self.prev_q[2])
                                                 if self.prev_q is not None else None),
                                             force_n=force, sensors_fresh=fresh, late=late))
@@ -269,11 +284,24 @@ class SimNode(Node):
             self.refused_count += 1
             self._warn('shape', f'refused {verdict_reason}')
             return
+        # A command answers one of this node's samples: its stamp is at most timeouts.command old
+        # and never in the future (same clock). A late one would act on an old pose: refuse it.
+        age_s = now - stamp_s
+        limit_s = self.safety.config.command_timeout_s
+        if not (-STAMP_SLACK_S <= age_s <= limit_s):
+            self.shape_refused += 1
+            self.refused_count += 1
+            what = f'{age_s * 1e3:.0f} ms old (more than timeouts.command {limit_s * 1e3:.0f} ms)' \
+                if age_s > 0 else f'{-age_s * 1e3:.0f} ms in the future'
+            self._warn('stamp', f'refused valve_command stamped {stamp_s:.6f} s: {what}')
+            return
         # The oldest joint demand governs; np.max (unlike max) lets a NaN age through to the check.
         age = float(np.max(msg.demand_age)) if len(msg.demand_age) else 0.0
         verdict = self.safety.on_command(now, stamp_s, list(msg.voltage), age, list(msg.name))
         if not verdict.accepted:
-            self._warn(verdict.reason.split(':')[0], f'refused valve_command: {verdict.reason}')
+            # Throttle per kind of refusal: the reason without its numbers (stamps, ages).
+            self._warn(re.sub(r'[-+]?\d+(\.\d+)?', '#', verdict.reason.split(':')[0]),
+                       f'refused valve_command: {verdict.reason}')
         else:
             order = {name: i for i, name in enumerate(msg.name)}
             self.commanded = np.array([msg.voltage[order[j]] for j in JOINT_NAMES])
@@ -321,6 +349,9 @@ class SimNode(Node):
             if prm.name == 'inject_sensor_gap_s' and not (0.0 <= float(prm.value) <= 60.0):
                 return SetParametersResult(successful=False,
                                            reason=f'inject_sensor_gap_s = {prm.value} s: allowed [0, 60]')
+            if prm.name == 'inject_cycle_delay_s' and not (0.0 <= float(prm.value) <= 0.5):
+                return SetParametersResult(successful=False,
+                                           reason=f'inject_cycle_delay_s = {prm.value} s: allowed [0, 0.5]')
         return SetParametersResult(successful=True)
 
     def _post_set_parameters(self, params):
@@ -328,6 +359,8 @@ class SimNode(Node):
             if prm.name == 'inject_sensor_gap_s' and prm.value > 0:
                 self.gap_until = self._now() + float(prm.value)
                 self.get_logger().warning(f'fault injection: sensors silent for {prm.value:.3f} s')
+            if prm.name == 'inject_cycle_delay_s':
+                self.get_logger().warning(f'fault injection: each control cycle {prm.value * 1e3:.0f} ms longer')
 
 
 def main(args=None):

@@ -1,0 +1,161 @@
+"""Nothing recorded is lost (issue 9): a 2-minute lockstep session in full; kill -9 of the recorder.
+
+- A 2-minute session (120 s of simulated time at 100 Hz, lockstep: sim + servo + admittance +
+  trajectory playing extend_retract, the simulated patient pushing in a circle) recorded in
+  splits of 30 s.  Per topic, messages received = written (session.yaml) = read back from the
+  bags; the splits read back as one session (rosbags AnyReader over all of them); and every
+  per-sample topic holds every sample from its first recorded one to the end, no stamp
+  missing or repeated across the split boundaries.
+- kill -9 of the recorder in the middle of a lockstep session (splits of 2 s): every completed
+  split opens and reads; the last, open one needs recovery and recover() rebuilds it; the
+  session then reads back as one, contiguous up to the last flushed chunk.
+"""
+import signal
+import time
+
+import numpy as np
+import yaml
+
+from pneubot_msgs.msg import SafetyStatus
+from faults_helpers import DT, FaultGraph, stamp_s
+
+SESSION_S = 120.0
+PER_SAMPLE = ('/joint_states', '/ft_sensor/wrench', '/sim/ground_truth', '/valve_state', '/valve_command',
+              '/joint_demand', '/servo/state', '/admittance/state')
+
+
+def _read(out_dir, complete_only=True):
+    """{topic: [stamp_ns of each message]} over all splits read as one, and the split list."""
+    from rosbags.highlevel import AnyReader
+    from pneubot_session.sessionmeta import split_dirs
+    dirs = split_dirs(out_dir, complete_only=complete_only)
+    stamps, counts = {}, {}
+    with AnyReader(dirs) as r:
+        for conn, _, raw in r.messages():
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            if conn.topic in PER_SAMPLE:
+                msg = r.deserialize(raw, conn.msgtype)
+                stamps.setdefault(conn.topic, []).append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+    return stamps, counts, dirs
+
+
+def _gaps(stamps, where=False):
+    """(missing samples, repeated samples) in a sorted run of 10 ms stamps (and where, s)."""
+    st = np.array(sorted(stamps), dtype=np.int64)
+    d = np.diff(st)
+    step = int(DT * 1e9)
+    out = (int(np.sum(np.maximum(0, d // step - 1))), int(np.sum(d == 0)))
+    if where:
+        return out, [round(float(st[i]) / 1e9, 2) for i in np.nonzero(d > step)[0]]
+    return out
+
+
+def _lockstep_graph(launcher, ros_context, out_dir, split_s, name):
+    g = FaultGraph(launcher, ros_context, name=name)
+    from sensor_msgs.msg import JointState
+    g.stamps_seen = {'/joint_demand': []}
+    g.w.node.create_subscription(JointState, 'joint_demand', lambda m: g.stamps_seen['/joint_demand'].append(
+        m.header.stamp.sec * 10**9 + m.header.stamp.nanosec), 100)
+    g.start('recorder', f'out_dir:={out_dir}', f'split_s:={split_s}', 'discovery_period_s:=0.1',
+            'flush_s:=0.2', 'use_sim_time:=true', 'patient_id:=P0009', 'preset:=test1')
+    g.wait_joined(['recorder'])
+    g.start_graph(names=('sim', 'servo', 'admittance', 'trajectory'), lockstep=True,
+                  sim_params=['patient.kind:=circle', 'patient.start_s:=2.0'],
+                  node_params={'servo': ['controller:=pid']})
+
+    def recorder_on_every_topic():
+        return all(any(i.node_name == 'pneubot_recorder' for i in g.w.node.get_subscriptions_info_by_topic(t))
+                   for t in PER_SAMPLE)
+    g.wait(recorder_on_every_topic, 30.0, 'the recorder subscribed to every per-sample topic')
+    return g
+
+
+def test_a_two_minute_lockstep_session_is_recorded_in_full(launcher, ros_context, tmp_path):
+    out = tmp_path / 'session'
+    g = _lockstep_graph(launcher, ros_context, out, 30.0, 'fault_record_watcher')
+    t_wall = time.monotonic()
+    try:
+        g.reset_to_ok()
+        ok, msg = g.therapy_start()
+        assert ok, msg
+        t_start = stamp_s(g.joints[-1].header.stamp)
+        g.wait(lambda: stamp_s(g.joints[-1].header.stamp) >= t_start + SESSION_S, 8 * SESSION_S,
+               f'{SESSION_S:g} s of simulated time')
+        sim_end = stamp_s(g.joints[-1].header.stamp)
+        stops = [s for s in g.status if s[1] == SafetyStatus.PROTECTIVE_STOP]
+        for name in ('trajectory', 'admittance', 'servo', 'sim'):      # the graph first ...
+            g.launcher.stop(name, grace_s=3.0)
+        g.spin_for(0.5)
+        assert g.launcher.stop('recorder', grace_s=15.0) == 0          # ... then the recorder, cleanly
+    finally:
+        g.close()
+    wall = time.monotonic() - t_wall
+    meta = yaml.safe_load((out / 'session.yaml').read_text())['pneubot_session']
+    stamps, counts, dirs = _read(out)
+    written = {t: v['written'] for t, v in meta['topics'].items()}
+    mismatch = {t: (v['received'], v['written'], counts.get(t, 0)) for t, v in meta['topics'].items()
+                if not v['received'] == v['written'] == counts.get(t, 0)}
+    gaps = {t: _gaps(stamps[t]) for t in PER_SAMPLE}
+    where = {t: _gaps(stamps[t], where=True)[1][:10] for t in PER_SAMPLE if gaps[t] != (0, 0)}
+    # What an independent subscriber (this test) received that the bag does not hold.
+    key = lambda m: m.header.stamp.sec * 10**9 + m.header.stamp.nanosec  # noqa: E731
+    seen = {'/joint_states': {key(m) for m in g.joints}, '/sim/ground_truth': {key(m) for m in g.truth},
+            '/valve_state': {key(m) for m in g.valve}, '/valve_command': {key(m) for _, m in g.commands},
+            '/joint_demand': set(g.stamps_seen['/joint_demand'])}
+    not_in_bag = {t: len({x for x in v if min(stamps[t]) <= x <= max(stamps[t])} - set(stamps[t]))
+                  for t, v in seen.items()}
+    spans = {t: (min(s) / 1e9, max(s) / 1e9) for t, s in stamps.items()}
+    n_js = counts['/joint_states']
+    print(f'{SESSION_S:g} s lockstep session ({sim_end:.2f} s of sim time, {wall:.0f} s of wall time): '
+          f'{len(dirs)} splits, {sum(written.values())} messages on {len(written)} topics, lost '
+          f'{meta["lost"]}; /joint_states {n_js} from {spans["/joint_states"][0]:.2f} to '
+          f'{spans["/joint_states"][1]:.2f} s; received = written = read back on every topic: '
+          f'{not mismatch} {mismatch}; missing/repeated samples per topic: {gaps} (at {where}); received by '
+          f'this test but not in the bag: {not_in_bag}; stops {stops}')
+    assert meta['closed_cleanly'] and meta['lost'] == 0
+    assert not mismatch
+    assert len(dirs) >= 4                                            # 120 s in splits of 30 s, read as one
+    assert not any(not_in_bag.values()), not_in_bag
+    assert all(g == (0, 0) for g in gaps.values()), gaps
+    assert spans['/joint_states'][1] >= sim_end - 0.05                # recorded to the end
+    assert n_js >= SESSION_S / DT                                     # every sample of the 2 minutes
+    for topic in PER_SAMPLE:
+        assert spans[topic][0] <= t_start + 0.05, (topic, spans[topic], t_start)
+
+
+def test_kill_9_of_the_recorder_leaves_readable_splits_and_a_recoverable_last(launcher, ros_context, tmp_path):
+    from rosbags.rosbag2 import Reader
+    from pneubot_session.recover import needs_recovery, recover
+    from pneubot_session.sessionmeta import split_dirs
+    out = tmp_path / 'session'
+    g = _lockstep_graph(launcher, ros_context, out, 2.0, 'fault_record_kill_watcher')
+    try:
+        g.reset_to_ok()
+        t0 = stamp_s(g.joints[-1].header.stamp)
+        g.wait(lambda: stamp_s(g.joints[-1].header.stamp) >= t0 + 9.0, 120.0, '9 s of simulated time')
+        t_kill = stamp_s(g.joints[-1].header.stamp)
+        g.launcher.kill('recorder', signal.SIGKILL)
+        g.launcher.children['recorder'].proc.wait(timeout=5.0)
+        g.spin_for(1.0)
+        assert g.state == SafetyStatus.OK                    # the control loop does not care
+    finally:
+        g.close()
+    dirs = split_dirs(out)
+    complete = split_dirs(out, complete_only=True)
+    open_ones = [d for d in dirs if needs_recovery(d)]
+    per_split = []
+    for d in complete:                                      # every completed split opens and reads
+        with Reader(d) as r:
+            per_split.append(sum(1 for _ in r.messages()))
+    (result,) = recover(out)
+    stamps, counts, all_dirs = _read(out)
+    js = np.array(sorted(stamps['/joint_states'])) / 1e9
+    missing, repeated = _gaps(stamps['/joint_states'])
+    print(f'kill -9 of the recorder at {t_kill:.2f} s sim time: {len(complete)} complete splits '
+          f'({per_split} messages), {len(open_ones)} open; {result.summary()}; read back as one: '
+          f'/joint_states {len(js)} samples {js[0]:.2f}..{js[-1]:.2f} s, missing {missing}, repeated {repeated}')
+    assert len(complete) >= 3 and all(n > 0 for n in per_split)
+    assert open_ones == [dirs[-1]] and result.path == dirs[-1] and result.message_count > 0
+    assert len(all_dirs) == len(dirs)
+    assert (missing, repeated) == (0, 0)
+    assert js[-1] >= t_kill - 1.0                           # lost at most the unflushed tail (flush_s 0.2 s)
