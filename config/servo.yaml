@@ -14,15 +14,15 @@ pneubot_servo:
     u_limit_v: 0.12
     velocity_filter_hz: 10.0
     demand_filter_hz: 6.0
-    demand_filter_order: 1
+    demand_filter_order: 2           # the paper's H is first order (1); 2 cuts joint2's chatter 4x
     pid:
       joint1: {kp: 0.45, ki: 0.5, kd: 0.0054}
       joint2: {kp: 0.45, ki: 0.5, kd: 0.0186}
       joint3: {kp: 0.45, ki: 0.5, kd: 0.0}
     pole_placement:
       sample_time: 0.01
-      pole_re: 0.3                      # the paper's closed-loop poles 0.3 +- 0.05j
-      pole_im: 0.05
+      pole_re: 0.5                      # the paper's 0.3 +- 0.05j suit joint3; on joint1 and joint2, five times
+      pole_im: 0.1                      # lower in gain, they chatter on pot noise (30 mV std, README)
       integral: false                   # with the paper's fast poles the integral design's R has a root
                                         # outside the unit circle (-1.47): it chatters on the sim; see README
       antiwindup: true
