@@ -97,6 +97,13 @@ def test_kill_9_of_the_servo_ramps_the_modbus_outputs_to_the_float_value(launche
         after = np.nonzero((t_w > t_kill) & at_float)[0]
         assert after.size, 'the float value was never written'
         i_safe = int(after[0])
+        if i_safe <= before[-1]:
+            # The command held at the kill was already the float value (within a count): the stop
+            # has nothing to ramp; what matters is that the module stays there.
+            assert np.all(np.abs(u_w[before[-1]:] - u_float) <= 1.5 * quantum), 'left the float value'
+            print(f'kill -9 servo, Modbus: latched {1e3 * (t_status - t_kill):.0f} ms after the kill '
+                  f'({reason}); the held command was already the float value')
+            return
         seg = u_w[before[-1]:i_safe + 1]
         t_seg = t_w[before[-1]:i_safe + 1]
         steps = np.abs(np.diff(seg, axis=0))
