@@ -119,8 +119,8 @@ def demo(argv):
             watcher.node.create_subscription(JointState, 'joint_states', on_sample, 50)
             if has_recorder:
                 # Everything the session shows must be in the bag: wait until the recorder listens.
-                watcher.spin_until(lambda: watcher.node.count_subscribers('ft_sensor/wrench') >= 2 and
-                                   watcher.node.count_subscribers('admittance/state') >= 2, 15.0)
+                watcher.spin_until(lambda: all(watcher.node.count_subscribers(t) >= 2 for t in (
+                    'ft_sensor/wrench', 'admittance/state', 'therapy/reference', 'joint_demand')), 15.0)
             ok, msg = watcher.trigger('safety/reset')
             print(f'pneubot demo: safety reset: {msg}', flush=True)
             if not ok:

@@ -1,0 +1,29 @@
+"""./pneubot demo (lockstep, short): exits 0 and writes the bag, the report and every figure."""
+import json
+import os
+import sys
+import time
+
+from pneubot_session.launcher import ROOT
+
+
+def test_lockstep_demo_writes_bag_report_and_figures(launcher, tmp_path):
+    out = tmp_path / 'demo'
+    demo = launcher.start('demo', [sys.executable, '-m', 'pneubot_session.cli', 'demo', '--lockstep',
+                                   '--duration', '6', '--out', str(out)])
+    end = time.monotonic() + 240.0
+    while demo.returncode is None and time.monotonic() < end:
+        time.sleep(0.5)
+    log = '\n'.join(launcher.output('demo'))
+    assert demo.returncode == 0, log[-3000:]
+    for name in ('report.md', 'report.json', 'task_x.png', 'task_y.png', 'joints.png', 'path.png'):
+        assert (out / name).stat().st_size > 1000, name
+    assert any(d.startswith('split_') for d in os.listdir(out / 'bag'))
+    numbers = json.loads((out / 'report.json').read_text())
+    text = (out / 'report.md').read_text()
+    print(log.splitlines()[-6:])
+    assert 'RMS' in text and 'fidelity' in text.lower()
+    assert 'tare: tared' in log                     # tared on a still handle, before the push
+    assert 'missing from the bag: /therapy/reference' not in log and '/therapy/reference,' not in log
+    assert os.path.isdir(ROOT)
+    assert numbers
