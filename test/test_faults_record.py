@@ -63,10 +63,12 @@ def _lockstep_graph(launcher, ros_context, out_dir, split_s, name):
                   sim_params=['patient.kind:=circle', 'patient.start_s:=2.0'],
                   node_params={'servo': ['controller:=pid']})
 
-    def recorder_on_every_topic():
-        return all(any(i.node_name == 'pneubot_recorder' for i in g.w.node.get_subscriptions_info_by_topic(t))
-                   for t in PER_SAMPLE)
-    g.wait(recorder_on_every_topic, 30.0, 'the recorder subscribed to every per-sample topic')
+    # Subscribed is not yet matched: on a loaded machine a publisher can take seconds to match
+    # the recorder's subscription, and what it sends before that is not the recorder's to lose.
+    missing = g.w.wait_for_recorder(PER_SAMPLE, 30.0)
+    assert missing is None, missing
+    g.spin_for(0.2)
+    g.t_recorded = stamp_s(g.joints[-1].header.stamp)   # from here on every sample must be in the bag
     return g
 
 
@@ -127,7 +129,7 @@ def test_a_two_minute_lockstep_session_is_recorded_in_full(launcher, ros_context
     assert spans['/joint_states'][1] >= sim_end - 0.05                # recorded to the end
     assert n_js >= SESSION_S / DT                                     # every sample of the 2 minutes
     for topic in PER_SAMPLE:
-        assert spans[topic][0] <= t_start + 0.05, (topic, spans[topic], t_start)
+        assert spans[topic][0] <= g.t_recorded + 0.05, (topic, spans[topic], g.t_recorded)
 
 
 def test_kill_9_of_the_recorder_leaves_readable_splits_and_a_recoverable_last(launcher, ros_context, tmp_path):

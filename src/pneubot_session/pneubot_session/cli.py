@@ -119,8 +119,12 @@ def demo(argv):
             watcher.node.create_subscription(JointState, 'joint_states', on_sample, 50)
             if has_recorder:
                 # Everything the session shows must be in the bag: wait until the recorder listens.
-                watcher.spin_until(lambda: all(watcher.node.count_subscribers(t) >= 2 for t in (
-                    'ft_sensor/wrench', 'admittance/state', 'therapy/reference', 'joint_demand')), 15.0)
+                missing = watcher.wait_for_recorder(('/joint_states', '/ft_sensor/wrench', '/valve_command',
+                                                     '/joint_demand', '/admittance/state',
+                                                     '/therapy/reference'), 15.0)
+                if missing:
+                    print(f'pneubot demo: warning: the recording may miss the first samples: {missing}',
+                          file=sys.stderr, flush=True)
             ok, msg = watcher.trigger('safety/reset')
             print(f'pneubot demo: safety reset: {msg}', flush=True)
             if not ok:

@@ -85,6 +85,27 @@ class GraphWatcher:
         finally:
             self.node.destroy_client(client)
 
+    def wait_for_recorder(self, topics, timeout_s=30.0, node_name='pneubot_recorder'):
+        """Wait until the recorder subscribes to every one of ``topics`` and has matched every publisher.
+
+        A subscription exists before its publishers match it; the recorder says which have not
+        (its recorder/start answer while recording). Returns None when ready, else what is missing.
+        """
+        end = time.monotonic() + timeout_s
+        missing = 'not asked yet'
+        while time.monotonic() < end:
+            absent = [t for t in topics if not any(
+                i.node_name == node_name for i in self.node.get_subscriptions_info_by_topic(t))]
+            if absent:
+                missing = f'{node_name} does not subscribe to {", ".join(absent)}'
+            else:
+                _, message = self.trigger('recorder/start', timeout_s=max(0.5, end - time.monotonic()))
+                if 'every publisher matched' in message:
+                    return None
+                missing = message
+            self.spin_for(0.1)
+        return missing
+
     def spin_until(self, predicate, timeout_s):
         """Spin until ``predicate()`` is true or ``timeout_s`` passes; returns its last value."""
         end = time.monotonic() + timeout_s

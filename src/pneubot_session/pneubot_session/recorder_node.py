@@ -117,6 +117,7 @@ class RecorderNode(Node):
         self._subs = {}
         self._skipped = {}
         self._error_logged = False
+        self._all_matched = False
         self._timer = self.create_timer(p['discovery_period_s'], self._discover)
         self.create_service(Trigger, 'recorder/start', self._on_start)
         self.create_service(Trigger, 'recorder/stop', self._on_stop)
@@ -212,6 +213,10 @@ class RecorderNode(Node):
             if not pubs:
                 continue  # subscribers only, so far: look again on the next poll
             self._subscribe(topic, types[0], pubs)
+        all_matched = bool(self._subs) and not self.unmatched()
+        if all_matched and not self._all_matched:
+            self.get_logger().info(f'recording in full: {self.matched_summary()}')
+        self._all_matched = all_matched
 
     def _subscribe(self, topic, msgtype, pubs):
         cls = message_class(msgtype)
@@ -233,6 +238,28 @@ class RecorderNode(Node):
             cls, topic, functools.partial(self._on_message, topic), subscription_profile(qos), raw=True)
         self.get_logger().debug(f'recording {topic} ({msgtype}, {qos.reliability}, {qos.durability})')
 
+    def unmatched(self):
+        """Topics recorded whose publishers the subscription has not all matched yet: {topic: (matched, known)}.
+
+        Discovery tells this node of a publisher before the two endpoints match; until they do,
+        that publisher's messages do not reach the bag. A session is recorded in full from the
+        moment this is empty.
+        """
+        out = {}
+        for topic, sub in self._subs.items():
+            matched, known = sub.get_publisher_count(), self.count_publishers(topic)
+            if matched < known:
+                out[topic] = (matched, known)
+        return out
+
+    def matched_summary(self):
+        """One line: every publisher matched, or which are still waiting."""
+        waiting = self.unmatched()
+        if not waiting:
+            return f'every publisher matched on {len(self._subs)} topics'
+        names = ', '.join(f'{t} ({m} of {k})' for t, (m, k) in sorted(waiting.items()))
+        return f'waiting to match publishers on {len(waiting)} of {len(self._subs)} topics: {names}'
+
     def _on_message(self, topic, data):
         writer = self._writer
         if writer is not None:
@@ -241,7 +268,10 @@ class RecorderNode(Node):
     # ------------------------------------------------------------------ services
     def _on_start(self, request, response):
         if self._writer is not None:
-            response.success, response.message = False, f'already recording to {self._out_dir}'
+            # Also the way to ask whether recording is complete yet: the line says which
+            # publishers are still to match.
+            response.success = False
+            response.message = f'already recording to {self._out_dir}; {self.matched_summary()}'
             return response
         try:
             self.start_recording()
