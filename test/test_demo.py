@@ -4,7 +4,6 @@ import os
 import sys
 import time
 
-from pneubot_session.launcher import ROOT
 
 
 def test_lockstep_demo_writes_bag_report_and_figures(launcher, tmp_path):
@@ -25,5 +24,10 @@ def test_lockstep_demo_writes_bag_report_and_figures(launcher, tmp_path):
     assert 'RMS' in text and 'fidelity' in text.lower()
     assert 'tare: tared' in log                     # tared on a still handle, before the push
     assert 'missing from the bag: /therapy/reference' not in log and '/therapy/reference,' not in log
-    assert os.path.isdir(ROOT)
-    assert numbers
+    # The numbers of the report: the whole session, nothing lost, the paper's test1 push (8 N).
+    assert numbers['meta']['closed_cleanly'] and numbers['meta']['lost'] == 0
+    assert numbers['meta']['preset'] == 'test1' and numbers['meta']['mode'] == 'sim'
+    assert numbers['tracking']['samples'] >= 550                   # 6 s at 100 Hz, less the start
+    assert numbers['loop_timing']['missed_samples'] == 0            # lockstep: not one sample dropped
+    assert 6.0 <= numbers['patient']['force_peak_n'] <= 12.0, numbers['patient']
+    assert all(numbers['tracking']['rms_error_mm'][a] < 20.0 for a in 'xy'), numbers['tracking']
