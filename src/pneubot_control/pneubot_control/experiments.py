@@ -46,14 +46,14 @@ def _plant(seed, q0, plant_overrides=None):
     return plant
 
 
-def _identify(plant, joint, amplitude_v, duration_s, seed, na, nb, delay, linearise):
+def _identify(plant, joint, amplitude_v, duration_s, seed, na, nb, delay, linearise, min_hold=3):
     from pneubot_sim.batch import run_scenario
     model = plant.model
     j = model.joint_names.index(joint)
     q0 = plant.q.copy()
     dt = plant.dt_control
     n = int(round(duration_s / dt))
-    excitation = prbs(n, amplitude_v, seed, min_hold=3)
+    excitation = prbs(n, amplitude_v, seed, min_hold=min_hold)
     gains = [model.linkages[name].gain for name in model.joint_names]
     kp = np.array([0.5, 1.0, 0.5])
     ki = np.array([0.3, 0.5, 0.3])
@@ -84,8 +84,11 @@ def _identify(plant, joint, amplitude_v, duration_s, seed, na, nb, delay, linear
 
 
 def identify_joint(joint='joint3', amplitude_v=0.04, duration_s=20.0, seed=0, na=2, nb=1,
-                   delay=2, pose=None, plant_overrides=None, plant=None, linearise=True):
+                   delay=2, pose=None, plant_overrides=None, plant=None, linearise=True, min_hold=3):
     """Excite ``joint`` of the sim with a PRBS (V) and fit an ARX model (see module docstring).
+
+    ``min_hold``: the PRBS's shortest level, in samples (1: white up to the Nyquist rate, for a
+    model that fast closed-loop poles are designed on; 3, the default: the paper-form fit).
 
     ``pose``: joint angles (rad) to identify about; default the home pose with
     the joint at its linkage reference angle. Returns :class:`IdentifyResult`.
@@ -97,7 +100,7 @@ def identify_joint(joint='joint3', amplitude_v=0.04, duration_s=20.0, seed=0, na
         if pose is None:
             q0[model.joint_names.index(joint)] = model.linkages[joint].ref_rad
         plant = _plant(seed, q0, plant_overrides)
-    return _identify(plant, joint, amplitude_v, duration_s, seed, na, nb, delay, linearise)
+    return _identify(plant, joint, amplitude_v, duration_s, seed, na, nb, delay, linearise, min_hold)
 
 
 @dataclass

@@ -13,6 +13,8 @@ def main(argv=None):
     p.add_argument('--joint', default='joint3', choices=['joint1', 'joint2', 'joint3'])
     p.add_argument('--amplitude', type=float, default=0.04, help='V, PRBS amplitude on the linearised input')
     p.add_argument('--duration', type=float, default=20.0, help='s of simulated excitation')
+    p.add_argument('--hold', type=int, default=3,
+                   help='samples, shortest PRBS level (1: white, for models that fast poles are designed on)')
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--na', type=int, default=2)
     p.add_argument('--nb', type=int, default=1)
@@ -22,6 +24,8 @@ def main(argv=None):
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
     if not (0.0 < args.amplitude <= 0.12):
         p.error(f'--amplitude {args.amplitude} V: allowed (0, 0.12] (the valve range)')
+    if not (1 <= args.hold <= 50):
+        p.error(f'--hold {args.hold} samples: allowed 1 to 50')
     if not (1.0 <= args.duration <= 600.0):
         p.error(f'--duration {args.duration} s: allowed [1, 600]')
     from pneubot_control.experiments import IdentifyResult, identify_joint
@@ -41,9 +45,11 @@ def main(argv=None):
         pred[len(y) - len(p_):] = p_
         res = IdentifyResult(m, t - t[0], u, y, pred, args.joint)
     else:
-        print(f'identify: {args.joint}, PRBS ±{args.amplitude} V for {args.duration:g} s (simulated) ...',
+        print(f'identify: {args.joint}, PRBS ±{args.amplitude} V (levels of {args.hold} samples or more) for '
+              f'{args.duration:g} s (simulated) ...',
               flush=True)
-        res = identify_joint(args.joint, args.amplitude, args.duration, args.seed, args.na, args.nb, args.delay)
+        res = identify_joint(args.joint, args.amplitude, args.duration, args.seed, args.na, args.nb, args.delay,
+                             min_hold=args.hold)
         m = res.model
     print(f'A(z^-1) = 1 ' + ' '.join(f'{c:+.4f} z^-{i + 1}' for i, c in enumerate(m.a)))
     print(f'B(z^-1) = ' + ' '.join(f'{c:+.4f} z^-{i}' for i, c in enumerate(m.b)) + f'   delay {m.delay} samples')

@@ -222,12 +222,14 @@ class Pid:
         self._last = PidOutput(u=u, u_unsat=u_unsat, p=p, i=i, d=d)
         return self._last
 
-    def reset(self, measured, u_out=0.0):
-        """Restart so the next output continues from ``u_out`` with zero error.
+    def reset(self, measured, u_out=0.0, demand=None):
+        """Restart so the next output continues from ``u_out``.
 
         The derivative history is set to ``measured`` (no kick), the filtered
-        derivative to zero and the integrator to ``u_out`` clamped to the
-        limits, so with ``demand == measured`` the next output is ``u_out``.
+        derivative to zero and the integrator so that, with the error of
+        ``demand`` (default: ``measured``, zero error), the output is
+        ``u_out`` clamped to the limits: a controller taking over a loop whose
+        error is not zero does not step by :math:`k_p e`.
 
         Parameters
         ----------
@@ -236,14 +238,17 @@ class Pid:
         u_out : float
             Output (V) the controller should continue from, e.g. the command
             last sent by the previous controller or the safe state.
+        demand : float or None
+            Demanded joint angle now (rad); None for ``measured``.
         """
         g = self._gains
         u0 = min(max(float(u_out), g.u_min), g.u_max)
+        e = 0.0 if demand is None else float(demand) - float(measured)
         self._y_prev = float(measured)
         self._dy_filt = 0.0
-        self._integral = u0
-        self._e_last = 0.0
-        self._last = PidOutput(u=u0, u_unsat=u0, p=0.0, i=u0, d=0.0)
+        self._integral = u0 - g.kp * e
+        self._e_last = e
+        self._last = PidOutput(u=u0, u_unsat=u0, p=g.kp * e, i=self._integral, d=0.0)
 
     def set_gains(self, gains):
         """Change gains without a jump in the output.

@@ -413,28 +413,36 @@ class RstController:
         self._bias = 0.0
         self.reset(0.0, 0.0)
 
-    def reset(self, measured, u_out=0.0):
+    def reset(self, measured, u_out=0.0, demand=None):
         """Fill the past so the controller holds ``measured`` from ``u_out``.
 
-        Past demands and measurements are set to ``measured`` and past
-        outputs to the controller's equilibrium there; the next output, with
-        ``demand == measured``, is ``u_out`` (clamped to the limits).  With
-        integral action (:math:`R(1) = 0`) any ``u_out`` is an equilibrium
-        and is held; otherwise the equilibrium is
+        Past demands are set to ``demand`` (default ``measured``), past
+        measurements to ``measured`` and past outputs to the controller's
+        equilibrium there; the next output, for the same demand and
+        measurement, is ``u_out`` (clamped to the limits): the difference is a
+        bias that decays.  With integral action (:math:`R(1) = 0`) any
+        ``u_out`` is an equilibrium and is held; otherwise the equilibrium is
         :math:`(T(1) - S(1))\\,y / R(1)` and the rest is a decaying bias.
         """
         y = float(measured)
+        r = y if demand is None else float(demand)
         u0 = min(max(float(u_out), self.u_min), self.u_max)
         if abs(self._r_sum) < 1e-12:
             w_eq = u0
         else:
             w_eq = self._ts_sum * y / self._r_sum
-        self._bias = u0 - w_eq
         n = len(self._r_tail)
-        self._r_hist = [y] * len(self._t)
+        self._r_hist = [r] * len(self._t)
         self._y_hist = [y] * len(self._s)
         self._w_hist = [w_eq] * n
         self._v_hist = [w_eq] * n
+        # The next v for this (demand, measured), the past as just filled: w_eq when r == y.
+        v = sum(self._t) * r - sum(self._s) * y
+        if self.antiwindup:
+            v += sum(self._awr_tail) * w_eq - sum(self._ao_tail) * w_eq
+        else:
+            v -= sum(self._r_tail) * w_eq
+        self._bias = u0 - v
 
     def update(self, demand, measured):
         """Run one sample and return an :class:`RstOutput`.

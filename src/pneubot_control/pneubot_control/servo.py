@@ -134,6 +134,7 @@ class Servo:
         self._alpha = 1.0 - math.exp(-2.0 * math.pi * config.velocity_filter_hz * config.dt_s)
         self._last_feedback = np.zeros(self.n)
         self._origin = np.zeros(self.n)
+        self._last_demand = np.zeros(self.n)
 
     # ------------------------------------------------------------------ build
     def _build(self, cfg):
@@ -154,9 +155,19 @@ class Servo:
     def reconfigure(self, config: ServoConfig, measured):
         """Swap controller kind, gains or design bumplessly: the new one continues from the last output."""
         config.validate()
-        new = self._build(config)
-        for i, ctl in enumerate(new):
-            ctl.reset(float(measured[i] - self._origin[i]), float(self._last_feedback[i]))
+        if config.controller == 'pid' and self.cfg.controller == 'pid' and config.dt_s == self.cfg.dt_s:
+            # Same kind: keep each PID's state (error, filtered derivative) and re-base its
+            # integrator on the new gains (Pid.set_gains), so the output does not step.
+            new = self._controllers
+            for i, j in enumerate(config.joints):
+                new[i].set_gains(replace(config.pid[j], u_min=-config.u_limit_v, u_max=config.u_limit_v))
+        else:
+            # A new kind or design takes over from the last output at the present error: the
+            # demand it answers is the last one, not the measurement (no k_p e step).
+            new = self._build(config)
+            for i, ctl in enumerate(new):
+                ctl.reset(float(measured[i] - self._origin[i]), float(self._last_feedback[i]),
+                          demand=float(self._last_demand[i] - self._origin[i]))
         self.cfg = config
         self._controllers = new
         self.linearisers = [
@@ -173,6 +184,7 @@ class Servo:
         for i, ctl in enumerate(self._controllers):
             ctl.reset(0.0, float(fb[i]))
         self._last_feedback = fb.copy()
+        self._last_demand = self._origin.copy()
         self._prev_q = np.asarray(measured, dtype=float).copy()
         self._vel = np.zeros(self.n)
 
@@ -227,4 +239,5 @@ class Servo:
             u_unsat[i] = u_act
             u[i] = min(max(u_act, -lim), lim)
         self._last_feedback = fb
+        self._last_demand = d.copy()
         return ServoStep(d, q, d - q, self._vel.copy(), fb, ff, u_unsat, u, clamped, lin_clamped)

@@ -12,6 +12,8 @@ def main(argv=None):
     p.add_argument('--kp-max', type=float, default=0.45, help='V/rad, upper bound of kp')
     p.add_argument('--out', default='gains.yaml', help='params YAML to write (merged per joint)')
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
+    if not (0.0 < args.kp_max <= 5.0):
+        p.error(f'--kp-max {args.kp_max} V/rad: allowed above 0 up to 5 (the servo\'s range of pid.<joint>.kp)')
     if not (0.01 <= abs(args.step) <= 0.5):
         p.error(f'--step {args.step} rad: allowed 0.01 to 0.5 in magnitude')
     from tqdm import tqdm

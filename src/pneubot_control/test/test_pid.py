@@ -111,6 +111,15 @@ def test_reset_is_bumpless(loop):
     assert out.d == 0.0 and out.p == 0.0
 
 
+def test_reset_at_a_tracking_error_continues_from_u_out():
+    """A PID taking over at 20 mrad of error starts at u_out, not u_out + kp e."""
+    pid = Pid(PidGains(2.0, 1.0, 0.0), DT_S)
+    pid.reset(0.38, u_out=0.02, demand=0.40)
+    out = pid.update(0.40, 0.38)
+    assert out.u == pytest.approx(0.02 + 1.0 * DT_S * 0.02, abs=1e-12)   # only the integral's own step
+    assert out.p == pytest.approx(0.04, abs=1e-12)
+
+
 def test_set_gains_is_bumpless_at_steady_state(loop):
     pid, y_ss, u_ss = _steady_state_with_load(loop, PidGains(0.5, 2.0, 0.01))
     pid.set_gains(PidGains(1.2, 0.5, 0.03, derivative_filter_s=0.05))

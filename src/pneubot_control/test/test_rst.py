@@ -198,6 +198,20 @@ def test_reset_without_integral_starts_from_u_out(paper_plant):
     np.testing.assert_allclose(outs, 0.3 * rho ** np.arange(10), atol=1e-12)
 
 
+@pytest.mark.parametrize('integral', [False, True])
+def test_reset_at_a_tracking_error_starts_from_u_out(paper_plant, integral):
+    """Taking over where demand and measurement differ by 20 mrad: the first output is u_out,
+    not u_out plus T(1) times the error (the step a reset at zero error would give)."""
+    ctrl = RstController(_design(paper_plant, hz=6.0, integral=integral))
+    ctrl.reset(0.38, u_out=0.02, demand=0.40)
+    first = ctrl.update(0.40, 0.38).u
+    naive = RstController(_design(paper_plant, hz=6.0, integral=integral))
+    naive.reset(0.38, u_out=0.02)
+    stepped = naive.update(0.40, 0.38).u
+    assert first == pytest.approx(0.02, abs=1e-12)
+    assert abs(stepped - 0.02) > 0.1                    # T(1) 0.02 rad: what the old reset did
+
+
 @pytest.mark.parametrize('kwargs, pattern', [
     (dict(poles=[1.1, 0.2]), r'poles = .*allowed \|p\| < 1'),
     (dict(poles=[0.3 + 0.05j, 0.3 + 0.05j]), r'conjugate pairs'),

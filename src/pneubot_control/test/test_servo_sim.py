@@ -65,13 +65,18 @@ def _hf_rms(u, dt, cutoff_hz=10.0):
     return float(np.sqrt(np.mean(sosfiltfilt(sos, u) ** 2)))
 
 
+# Poles: the shipped servo's (config/servo.yaml, 0.5 +- 0.1j) and the paper's (0.3 +- 0.05j).
+# The rise time with H stays within the issue's 10 % as far as the identified model fits the
+# plant: on the joint3 model identified with a white PRBS (config/servo.yaml) -1.3 and +2.4 %;
+# on the --hold 3, 0.04 V model +8.2 and +16.5 %.
+@pytest.mark.parametrize('poles', [(0.5, 0.1), (0.3, 0.05)], ids=['shipped', 'paper'])
 @pytest.mark.parametrize('integral, floor1, floor2', [(False, 3.0, 10.0), (True, 2.0, 6.0)])
-def test_demand_filter_removes_control_chatter_on_the_sim(shipped, model, integral, floor1, floor2):
-    """Paper Section 4, the paper's poles: same response, far less high-frequency control with H."""
+def test_demand_filter_removes_control_chatter_on_the_sim(shipped, model, integral, floor1, floor2, poles):
+    """Paper Section 4: the same response, far less high-frequency control with H."""
     out = {}
     for hz, order in ((0.0, 1), (6.0, 1), (6.0, 2)):
         cfg = ServoConfig(**{**shipped.__dict__, 'controller': 'pole_placement', 'integral': integral,
-                             'pole_re': 0.3, 'pole_im': 0.05, 'demand_filter_hz': hz,
+                             'pole_re': poles[0], 'pole_im': poles[1], 'demand_filter_hz': hz,
                              'demand_filter_order': order})
         noisy = step_response(cfg, joint='joint3', step_rad=0.05, model=model, duration_s=4.0)
         clean = step_response(cfg, joint='joint3', step_rad=0.05, model=model, duration_s=4.0,
@@ -79,15 +84,17 @@ def test_demand_filter_removes_control_chatter_on_the_sim(shipped, model, integr
         out[(hz, order)] = (clean.rise_time_s, _hf_rms(noisy.u[noisy.t >= 1.5], 0.01), clean.saturated_share)
     base = out[(0.0, 1)]
     r1, r2 = base[1] / out[(6.0, 1)][1], base[1] / out[(6.0, 2)][1]
-    print(f'integral {integral}: control RMS above 10 Hz {base[1] * 1e3:.2f} mV without H, ratios '
-          f'{r1:.2f} (1st-order H) and {r2:.2f} (2nd); rise {base[0] * 1e3:.1f} / '
-          f'{out[(6.0, 1)][0] * 1e3:.1f} / {out[(6.0, 2)][0] * 1e3:.1f} ms')
+    change = out[(6.0, 1)][0] / base[0] - 1.0
+    print(f'poles {poles[0]} +- {poles[1]}j, integral {integral}: control RMS above 10 Hz {base[1] * 1e3:.2f} mV '
+          f'without H, ratios {r1:.2f} (1st-order H) and {r2:.2f} (2nd); rise {base[0] * 1e3:.1f} / '
+          f'{out[(6.0, 1)][0] * 1e3:.1f} / {out[(6.0, 2)][0] * 1e3:.1f} ms ({100 * change:+.1f} % with the '
+          f'1st-order H); saturated {100 * max(v[2] for v in out.values()):.1f} % of the time')
     assert r1 >= floor1 and r2 >= floor2
     assert all(v[2] < 0.02 for v in out.values())  # a real loop, not a limit cycle at the valve limits
     if not integral:
         # By design (T = t0 H) the demand response does not change with H; on the simulator, whose
-        # dynamics the identified model only approximates, it changes by about 17 % (42 -> 49 ms).
-        assert abs(out[(6.0, 1)][0] - base[0]) <= 0.2 * base[0]
+        # dynamics the identified model only approximates, it changes a little.
+        assert abs(change) <= 0.10
 
 
 def test_feedforward_balances_the_patient_force(model):
@@ -164,6 +171,44 @@ def test_switching_controller_at_run_time_is_bumpless(shipped, model):
     print(f'largest command change at a switch {at_switch * 1e3:.3f} mV; elsewhere '
           f'{np.delete(jumps, [k - 1 for k in switches], axis=0).max() * 1e3:.3f} mV')
     assert np.abs(out[399]).max() > 5e-3  # the controllers were holding a real load at the switch
-    # The new controller starts from the current output; what remains is its own gain on the
-    # residual error at that sample: under 5 % of the 120 mV range.
-    assert at_switch < 6e-3
+    # The new controller starts from the current output at the present error: the change at a
+    # switch is below the usual sample-to-sample change (0.05 against 3.3 mV here).
+    assert at_switch < 1e-3
+
+
+def test_a_gain_change_with_a_holding_error_continues_from_the_last_output(shipped, model):
+    """Bumpless at a non-zero error: new PID gains take over at the last output.
+
+    A proportional-derivative joint3 (no integral) holds its pose against a 10 N push, so the
+    error at the change is several mrad; re-initialising as if the error were zero would step the
+    command by the new proportional gain times it (kp 0.45 -> 5 V/rad).
+    """
+    from pneubot_sim.plant import Plant, PlantConfig
+
+    q0 = model.ik(model.home_xy)
+    plant = Plant(PlantConfig(pot_noise_rad=0.0, pot_resolution_rad=0.0), model, seed=0)
+    plant.reset(q0)
+    pid = dict(shipped.pid)
+    pid['joint3'] = PidGains(kp=0.45, ki=0.0, kd=0.0)
+    cfg = ServoConfig(**{**shipped.__dict__, 'controller': 'pid', 'pid': pid, 'feedforward': False})
+    servo = Servo(cfg, model)
+    servo.reset(q0, servo.holding_feedback(q0))
+    stiff = dict(pid)
+    stiff['joint3'] = PidGains(kp=5.0, ki=0.0, kd=0.0)
+    u_hold, outputs, errors, k_change = plant.u_applied.copy(), [], [], 300
+    for k in range(301):
+        s = plant.sample()
+        if k == k_change:
+            servo.reconfigure(ServoConfig(**{**cfg.__dict__, 'pid': stiff}), s.q_meas)
+        step = servo.update(s.q_meas, q0)
+        outputs.append(step.output.copy())
+        errors.append(float(step.error[2]))
+        plant.step_control(u_hold, np.array([10.0, 0.0, 0.0]))
+        u_hold = step.output
+    out = np.array(outputs)[:, 2]
+    jump = abs(out[k_change] - out[k_change - 1])
+    naive = (5.0 - 0.45) * abs(errors[k_change])
+    print(f'error at the change {errors[k_change] * 1e3:.2f} mrad; command change there {jump * 1e3:.3f} mV '
+          f'(a zero-error restart would step by {naive * 1e3:.1f} mV)')
+    assert abs(errors[k_change]) > 2e-3                  # a real error to step on
+    assert jump < 0.05 * naive
