@@ -32,7 +32,8 @@ pneubot_driver:
       host: 127.0.0.1           # the I/O module: set your rig's address (loopback here, for a local emulator)
       port: 502
       device_id: 1              # Modbus unit identifier
-      timeout: 0.02             # s: longest wait for one response (at most one period)
+      timeout: 0.03             # s: longest wait for one response; = timeouts.sensor (its maximum), so a
+                                #   stall shorter than that is ridden through (test_faults_sensor_driver.py)
       data_type: int16          # (structure) int16 | uint16 | int32 | uint32 | float32
       word_order: big           # (structure) 32-bit values: big (high word first) | little
       input_registers: [0, 1, 2, 3, 4, 5]     # (structure) function code 4, per io.inputs channel

@@ -107,6 +107,7 @@ class DriverNode(LifecycleNode):
         self._saturation_count = 0
         self._ignored_commands = 0
         self._next_stats_s = None
+        self._wrench_published_t = None   # read time of the force sample last published
         self._model = None
         self._model_error = None
 
@@ -327,7 +328,12 @@ class DriverNode(LifecycleNode):
             msg.name = list(cfg.joints)
             msg.position = [float(x) for x in r.q]
             self._pubs['joints'].publish(msg)
-        if r.wrench is not None and r.t_force_s is not None:
+        # Each force sample once: the RDT backend keeps its newest record while the sensor is
+        # silent (and the core keeps it while the link is down); re-sending it would hand the
+        # admittance a stale force as if it were a new sample.
+        if r.wrench is not None and r.t_force_s is not None and \
+                r.t_force_s != self._wrench_published_t:
+            self._wrench_published_t = r.t_force_s
             w = WrenchStamped()
             w.header.stamp = self._stamp(r.t_force_s)
             w.header.frame_id = 'ft_sensor'
