@@ -6,7 +6,8 @@ extend_retract) + recorder.  Reactions, from DESIGN.md:
 - servo killed: no valve command -> protective stop "no valve command for .. ms";
 - admittance killed: the demand ages -> protective stop "joint demand stale";
 - trajectory killed: the reference holds, no stop; /admittance/state says reference_stale;
-- recorder killed: no stop.
+- recorder killed: no stop, and ``./pneubot status`` warns that the session is not being
+  recorded (it did not before the kill).
 
 For each stop: latched within 100 ms of the kill (asserted < 300 ms: three times the
 specification, for a loaded shared machine; the measured figure is printed), the
@@ -21,6 +22,9 @@ On a machine this loaded a realtime cycle can be late enough for the command
 watchdog to latch on its own; such an attempt is detected (the stop precedes the
 kill, or a "no-stop" window sees a timing stop) and repeated, at most three times.
 """
+import os
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -36,6 +40,9 @@ ATTEMPTS = 5
 # What an overloaded machine alone causes: a late servo or admittance, late sim cycles.
 LOAD_REASONS = ('no valve command', 'joint demand stale', 'late cycles')
 ALL = ('sim', 'servo', 'admittance', 'trajectory', 'recorder')
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RECORDER_WARNING = ('warning: pneubot_recorder is not running: this session is not being recorded '
+                    '(./pneubot record)')
 
 
 @pytest.fixture(scope='module')
@@ -163,10 +170,32 @@ def test_kill_9_latches_a_controlled_stop(launcher, ros_context, model, tmp_path
         g.close()
 
 
+def _pneubot_status(env, sample_s=2.0):
+    """``./pneubot status`` in the test's domain: the command its wrapper runs, as a process of its own.
+
+    ``./pneubot status`` is ``setup`` (a colcon build when a source changed since the last one)
+    followed by ``python -m pneubot_session.cli status``; the test runs the latter with the
+    test's ROS_DOMAIN_ID and localhost discovery (``env``), so its output is the command's own.
+    Returns (exit code, stdout, seconds it took).
+    """
+    t0 = time.monotonic()
+    res = subprocess.run([sys.executable, '-m', 'pneubot_session.cli', 'status', '--sample', f'{sample_s:g}'],
+                         capture_output=True, text=True, env=env, cwd=ROOT, timeout=60,
+                         stdin=subprocess.DEVNULL)
+    return res.returncode, res.stdout + res.stderr, time.monotonic() - t0
+
+
 @pytest.mark.parametrize('name', ['trajectory', 'recorder'])
-def test_kill_9_without_a_stop(launcher, ros_context, model, tmp_path, name):
+def test_kill_9_without_a_stop(launcher, ros_context, ros_env, model, tmp_path, name):
     g = _start(launcher, ros_context, model, tmp_path, names=ALL if name == 'recorder' else ALL[:4])
     try:
+        if name == 'recorder':
+            # Before the kill ./pneubot status sees the recorder and does not warn about it.
+            code, before, took = _pneubot_status(ros_env)
+            print(f'./pneubot status before the kill ({took:.1f} s):\n{before}')
+            assert code == 0, before
+            assert 'up    pneubot_recorder' in before, before
+            assert 'pneubot_recorder is not running' not in before, before
         for attempt in range(ATTEMPTS):
             g.stable_ok()
             pids = g.pids()
@@ -199,5 +228,26 @@ def test_kill_9_without_a_stop(launcher, ros_context, model, tmp_path, name):
             print(f'kill -9 recorder: no stop in 2 s; {len(states)} admittance states since, '
                   f'state {g.state}')
         assert len(states) > 100       # the control loop runs on
+        if name == 'recorder':
+            # After it ./pneubot status says the session is not recorded; the robot runs on (OK).
+            n_status = len(g.status)
+            code, after, took = _pneubot_status(ros_env)
+            print(f'./pneubot status after kill -9 of the recorder ({took:.1f} s):\n{after}')
+            g.spin_for(0.3)   # the /safety/status changes during the command, if any
+            assert code == 0, after
+            assert RECORDER_WARNING in after.splitlines(), after
+            assert 'down  pneubot_recorder' in after, after
+            # The rest of the graph runs on; its rates are measured by subscribing (the node list
+            # is graph discovery, which a loaded machine can leave incomplete in a short window).
+            rates = {line.split()[0]: line.split()[1] for line in after.splitlines()
+                     if line.startswith('  /') and line.endswith(' Hz')}
+            for topic in ('/joint_states', '/joint_demand', '/valve_command'):
+                assert topic in rates and float(rates[topic]) > 0.0, (topic, after)
+            assert float(rates['/joint_states']) > 50.0, after
+            stops = [s for s in g.status[n_status:] if s[1] != SafetyStatus.OK]
+            if not stops:     # a timing stop of this loaded machine meanwhile would show instead
+                assert 'safety: OK: ' in after, after
+            else:
+                assert all(any(r in s[2] for r in LOAD_REASONS) for s in stops), stops
     finally:
         g.close()
