@@ -24,12 +24,10 @@ from collections import deque
 import sys
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PointStamped, WrenchStamped
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -42,6 +40,7 @@ from pneubot_admittance.impedance import (AXES, DEFAULT_MAX_POLE_HZ, MINIMUM_USA
 from pneubot_admittance.mapping import TaskMapping
 from pneubot_description.errors import ModelConfigError, UnreachableError
 from pneubot_description.model import JOINT_NAMES, RobotModel
+from pneubot_description.node_support import parameter_descriptor as _desc, run_node, stamp_to_ns as _stamp_ns
 from pneubot_msgs.msg import AdmittanceState, SafetyStatus
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -54,17 +53,6 @@ SENSOR_FRAMES = ('', 'ft_sensor')
 TASK_FRAMES = ('', 'task')
 ANGLE_MARGIN_RAD = 0.5         # rad, a measured angle this far beyond a joint limit is refused
 MAX_FORCE_N = 1000.0           # N per axis, beyond any reading of the robot's sensor (limits.force is 60 N)
-
-
-def _desc(text, lo=None, hi=None, read_only=False):
-    d = ParameterDescriptor(description=text, read_only=read_only)
-    if lo is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
-    return d
-
-
-def _stamp_ns(stamp):
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 class AdmittanceNode(Node):
@@ -360,22 +348,9 @@ class AdmittanceNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    try:
-        node = AdmittanceNode()
-    except (AdmittanceConfigError, ModelConfigError, UnreachableError,
-            InvalidParameterValueException) as exc:
-        rclpy.logging.get_logger('pneubot_admittance').fatal(f'cannot start: {exc}')
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(AdmittanceNode, args, name='pneubot_admittance', log_fatal=True,
+                    config_errors=(AdmittanceConfigError, ModelConfigError, UnreachableError,
+                                   InvalidParameterValueException))
 
 
 if __name__ == '__main__':

@@ -12,14 +12,12 @@ Stamps: the node clock at each tick (wall time; with use_sim_time the sim's
 """
 import os
 import sys
+from functools import partial
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PointStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -30,6 +28,7 @@ from pneubot_admittance.mapping import TaskMapping
 from pneubot_admittance.trajectory import Trajectory, TrajectoryPlayer, load_trajectory
 from pneubot_description.errors import ModelConfigError
 from pneubot_description.model import JOINT_NAMES, RobotModel
+from pneubot_description.node_support import parameter_descriptor, run_node, stamp_from_ns, stamp_to_ns
 from pneubot_description.paths import resource_path
 from pneubot_msgs.msg import AdmittanceState, SafetyStatus
 
@@ -39,13 +38,8 @@ STATE_NAMES = {SafetyStatus.NOT_STARTED: 'NOT_STARTED', SafetyStatus.OK: 'OK',
                SafetyStatus.PROTECTIVE_STOP: 'PROTECTIVE_STOP'}
 
 
-def _desc(text, lo=None, hi=None, read_only=True, integer=False):
-    d = ParameterDescriptor(description=text, read_only=read_only)
-    if lo is not None and integer:
-        d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
-    elif lo is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
-    return d
+# Every parameter of this node is read-only: the trajectory and its timing are fixed at start.
+_desc = partial(parameter_descriptor, read_only=True)
 
 
 def trajectory_path(name):
@@ -122,7 +116,7 @@ class TrajectoryNode(Node):
             return
         self.endpoint = self.model.fk(q)
         if self.event_driven:
-            self._publish_at(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+            self._publish_at(stamp_to_ns(msg.header.stamp))
 
     def _on_admittance_state(self, msg):
         self.admittance_reference = ((msg.reference.x, msg.reference.y),
@@ -159,7 +153,7 @@ class TrajectoryNode(Node):
         if xy is None:
             return
         msg = PointStamped()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = t_ns // 1_000_000_000, t_ns % 1_000_000_000
+        msg.header.stamp = stamp_from_ns(t_ns)
         msg.header.frame_id = 'task'
         msg.point.x, msg.point.y = float(xy[0]), float(xy[1])
         self.pub.publish(msg)
@@ -208,21 +202,9 @@ class TrajectoryNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    try:
-        node = TrajectoryNode()
-    except (TrajectoryError, ModelConfigError, FileNotFoundError, InvalidParameterValueException) as exc:
-        rclpy.logging.get_logger('pneubot_trajectory').fatal(f'cannot start: {exc}')
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(TrajectoryNode, args, name='pneubot_trajectory', log_fatal=True,
+                    config_errors=(TrajectoryError, ModelConfigError, FileNotFoundError,
+                                   InvalidParameterValueException))
 
 
 if __name__ == '__main__':

@@ -12,10 +12,8 @@ import sys
 from dataclasses import replace
 
 import numpy as np
-import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -24,26 +22,13 @@ from pneubot_control.errors import ControlConfigError
 from pneubot_control.pid import PidGains
 from pneubot_control.servo import CONTROLLERS, RstSpec, Servo, ServoConfig
 from pneubot_description.model import JOINT_NAMES, RobotModel
+from pneubot_description.node_support import parameter_descriptor as _desc, run_node, stamp_to_seconds as _seconds
 from pneubot_msgs.msg import SafetyStatus, ServoState, ValveCommand
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 ANGLE_MARGIN_RAD = 0.5   # rad, a measured angle this far beyond a joint limit is refused
 DEMAND_AHEAD_S = 0.05    # s, a joint demand stamped further after the newest joint state is refused
-
-
-def _desc(text, lo=None, hi=None, read_only=False, integer=False):
-    d = ParameterDescriptor(description=text, read_only=read_only)
-    if lo is not None:
-        if integer:
-            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
-        else:
-            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
-    return d
-
-
-def _seconds(stamp):
-    return stamp.sec + stamp.nanosec * 1e-9
 
 
 class ServoNode(Node):
@@ -296,21 +281,7 @@ class ServoNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    try:
-        node = ServoNode()
-    except (ControlConfigError, ValueError) as exc:
-        print(f'pneubot_servo: {exc}', file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(ServoNode, args, name='pneubot_servo', config_errors=(ControlConfigError, ValueError))
 
 
 if __name__ == '__main__':

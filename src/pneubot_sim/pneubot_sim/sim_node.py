@@ -15,13 +15,10 @@ import sys
 import time
 
 import numpy as np
-import rclpy
 import yaml
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -30,6 +27,8 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from pneubot_description.model import JOINT_NAMES, RobotModel
+from pneubot_description.node_support import (parameter_descriptor as _desc, run_node,
+                                              stamp_from_seconds as _stamp, stamp_to_seconds as _seconds)
 from pneubot_description.paths import resource_path
 from pneubot_driver.safety import (SafetyConfig, SafetyInputs, SafetyState, SafetySupervisor,
                                    make_float_voltage, samples_fresh)
@@ -40,25 +39,6 @@ from pneubot_sim.plant import Plant, SimConfigError, load_plant_config
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 STAMP_SLACK_S = 0.001   # s, a command stamped later than now by more than this is refused
-
-
-def _stamp(t_s):
-    ns = int(round(t_s * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-def _seconds(stamp):
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
-def _desc(text, lo=None, hi=None, read_only=False, integer=False):
-    d = ParameterDescriptor(description=text, read_only=read_only)
-    if lo is not None:
-        if integer:
-            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
-        else:
-            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
-    return d
 
 
 class SimNode(Node):
@@ -364,21 +344,7 @@ class SimNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    try:
-        node = SimNode()
-    except (SimConfigError, ValueError) as exc:
-        print(f'pneubot_sim: {exc}', file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(SimNode, args, name='pneubot_sim', config_errors=(SimConfigError, ValueError))
 
 
 if __name__ == '__main__':

@@ -1,0 +1,46 @@
+"""The nodes' shared glue: stamps round-trip to the ns, descriptors carry their ranges, the model stays ROS-free."""
+import subprocess
+import sys
+
+import pytest
+
+from pneubot_description.node_support import (parameter_descriptor, stamp_from_ns, stamp_from_seconds,
+                                              stamp_to_ns, stamp_to_seconds)
+
+
+def test_importing_the_model_and_the_glue_loads_no_ros_module():
+    code = ('import sys, pneubot_description.model, pneubot_description.node_support; '
+            'print(sorted(m for m in sys.modules if m.split(".")[0] in '
+            '("rclpy", "rcl_interfaces", "builtin_interfaces")))')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == '[]', out.stdout
+
+
+@pytest.mark.parametrize('t_s, sec, nanosec', [
+    (0.0, 0, 0), (1.25, 1, 250_000_000), (12.3456789014, 12, 345_678_901),
+    # wall-clock seconds: a double near 1.7e9 s has steps of 0.24 us, so 0.01 s is held as 0.009999872 s
+    (1_700_000_000.01, 1_700_000_000, 9_999_872),
+])
+def test_seconds_to_stamp_rounds_to_the_nearest_ns(t_s, sec, nanosec):
+    stamp = stamp_from_seconds(t_s)
+    assert (stamp.sec, stamp.nanosec) == (sec, nanosec)
+    assert stamp_to_seconds(stamp) == pytest.approx(t_s, abs=1e-9, rel=0.0)
+
+
+def test_ns_round_trip_is_exact():
+    for t_ns in (0, 1, 999_999_999, 1_000_000_000, 1_733_000_123_456_789_012 // 1000):
+        stamp = stamp_from_ns(t_ns)
+        assert 0 <= stamp.nanosec < 1_000_000_000
+        assert stamp_to_ns(stamp) == t_ns
+
+
+def test_descriptor_ranges():
+    d = parameter_descriptor('s, a timeout', 0.001, 1.0, read_only=True)
+    assert d.description == 's, a timeout' and d.read_only
+    assert [(r.from_value, r.to_value, r.step) for r in d.floating_point_range] == [(0.001, 1.0, 0.0)]
+    assert list(d.integer_range) == []
+    n = parameter_descriptor('samples', 1, 20, integer=True)
+    assert [(r.from_value, r.to_value, r.step) for r in n.integer_range] == [(1, 20, 1)]
+    assert list(n.floating_point_range) == [] and not n.read_only
+    free = parameter_descriptor('a name')
+    assert list(free.floating_point_range) == [] and list(free.integer_range) == []
