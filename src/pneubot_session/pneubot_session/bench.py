@@ -29,7 +29,9 @@ The figures of merit:
 * overshoot (%): max(0, max(y) - 1) * 100 of the normalised step response
   y = (theta - theta0) / step;
 * ISTE (rad^2 s^2): integral of t e(t)^2 dt (:func:`pneubot_control.tune.iste`);
-* rise time (s): 10-90 % of the step, crossings interpolated between samples;
+* rise time (s): 10-90 % of the step, crossings interpolated between samples
+  (:func:`pneubot_control.experiments.rise_time`; at 100 Hz a 20 ms rise is two
+  samples, and the issue compares rise times to 10 %);
 * control chatter (V): RMS of the valve command above 10 Hz (4th-order
   Butterworth high-pass, zero phase, ``scipy.signal.sosfiltfilt``);
 * position response to noise (rad): RMS of theta(noisy run) - theta(noise-free
@@ -61,7 +63,7 @@ import numpy as np
 
 __all__ = [
     'BenchError', 'Check', 'Row', 'Experiment', 'Bench', 'PAPER', 'IMPEDANCE_TESTS',
-    'rise_time_interp', 'hf_rms', 'percentiles', 'loop_stats', 'ImpedanceLoop', 'TrackingLoop',
+    'hf_rms', 'percentiles', 'loop_stats', 'ImpedanceLoop', 'TrackingLoop',
     'exp_linearising', 'exp_identification', 'exp_demand_filter', 'exp_task_space',
     'exp_impedance', 'exp_timing', 'exp_speed', 'exp_endurance', 'EXPERIMENTS',
     'render_table', 'write_results', 'exit_code', 'main',
@@ -206,34 +208,6 @@ def _jsonable(x):
 
 
 # ---------------------------------------------------------------------------------------- signals
-
-def rise_time_interp(t, y, y0, y1):
-    """10-90 % rise time (s) of y from y0 to y1, each crossing interpolated linearly.
-
-    Sub-sample resolution matters here: at 100 Hz a 20 ms rise is two samples,
-    and the issue compares rise times to 10 %. Returns inf when y never reaches 90 %.
-
-    Examples
-    --------
-    >>> t = np.arange(0.0, 1.0, 0.01)
-    >>> round(rise_time_interp(t, t, 0.0, 0.5), 4)      # a ramp of 1/s from 0.05 to 0.45
-    0.4
-    """
-    t = np.asarray(t, dtype=float)
-    frac = (np.asarray(y, dtype=float) - y0) / (y1 - y0)
-
-    def cross(level):
-        above = np.nonzero(frac >= level)[0]
-        if above.size == 0:
-            return math.inf
-        i = int(above[0])
-        if i == 0:
-            return float(t[0])
-        f0, f1 = frac[i - 1], frac[i]
-        return float(t[i - 1] + (level - f0) / (f1 - f0) * (t[i] - t[i - 1]))
-
-    return cross(0.9) - cross(0.1)
-
 
 def hf_rms(u, dt_s, cutoff_hz=10.0):
     """RMS (unit of u) of u above ``cutoff_hz``: 4th-order Butterworth high-pass, zero phase."""
@@ -499,12 +473,14 @@ def exp_identification(bench):
 def _design_rise_s(rst_spec, poles, dt_s, step_n=200):
     """Rise time of the designed demand response t0 q^-d B / A_m (model, linear)."""
     from scipy.signal import lfilter
+
+    from pneubot_control.experiments import rise_time
     am = np.real(np.poly([complex(poles[0], poles[1]), complex(poles[0], -poles[1])]))
     b = np.asarray(rst_spec.b, dtype=float)
     t0 = float(np.sum(am)) / float(np.sum(b))
     num = np.concatenate((np.zeros(rst_spec.delay), t0 * b))
     y = lfilter(num, am, np.ones(step_n))
-    return rise_time_interp(np.arange(step_n) * dt_s, y, 0.0, 1.0)
+    return rise_time(np.arange(step_n) * dt_s, y, 0.0, 1.0)
 
 
 def exp_demand_filter(bench):
@@ -515,7 +491,7 @@ def exp_demand_filter(bench):
     demand response (rise time, overshoot); the difference of the true angles is the
     position's response to the noise; the noisy run's valve command gives the chatter.
     """
-    from pneubot_control.experiments import step_response
+    from pneubot_control.experiments import rise_time, step_response
 
     model = bench.model
     exp = Experiment(3, 'Section 4: demand filter H (Fig. 7)')
@@ -537,7 +513,7 @@ def exp_demand_filter(bench):
             quiet_sel = noisy.t >= QUIET_AFTER_S
             th0 = clean.theta[0]
             results[(integral, label)] = {
-                'rise_ms': 1e3 * rise_time_interp(clean.t[after], clean.theta[after], th0, th0 + STEP_H_RAD),
+                'rise_ms': 1e3 * rise_time(clean.t[after], clean.theta[after], th0, th0 + STEP_H_RAD),
                 'overshoot_pct': clean.overshoot_pct,
                 'chatter_mv': 1e3 * hf_rms(noisy.u[quiet_sel], cfg.dt_s),
                 'noise_position_mrad': 1e3 * float(_rms(noisy.theta[quiet_sel] - clean.theta[quiet_sel])),

@@ -4,9 +4,10 @@ import math
 import numpy as np
 import pytest
 
+from pneubot_control.experiments import rise_time as rise_time_interp   # the bench's rise time
 from pneubot_session.bench import (
     Bench, BenchError, Check, Experiment, ImpedanceLoop, Row, exit_code, exp_identification, hf_rms,
-    render_table, rise_time_interp)
+    render_table)
 
 
 @pytest.mark.parametrize('value, op, limit, passed', [
