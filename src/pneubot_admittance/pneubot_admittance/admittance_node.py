@@ -20,7 +20,6 @@ base_link, as the safety force limit sees it; ``force_task`` is the conditioned
 (tared) task-plane force the filter and tau_ex use.
 """
 import math
-from collections import deque
 import sys
 
 import numpy as np
@@ -33,7 +32,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from pneubot_admittance.conditioning import ForceConditioner, sensor_to_task
+from pneubot_admittance.conditioning import ForceConditioner, SensorFrameTare, sensor_to_task
 from pneubot_admittance.errors import AdmittanceConfigError, ForceInputError
 from pneubot_admittance.impedance import (AXES, DEFAULT_MAX_POLE_HZ, MINIMUM_USABLE,
                                           PARAMETER_SPECS, AxisImpedance, ImpedanceFilter)
@@ -88,10 +87,8 @@ class AdmittanceNode(Node):
         self.conditioner = ForceConditioner(self.dt, gp('force.lowpass_hz'), gp('force.deadband_n'),
                                             history_len=max(200, int(2.0 * gp('rate_hz'))))
         self.mapping = TaskMapping(self.model, gp('hold.joint1'))
-        self.tare_samples = max(2, int(round(gp('tare_window_s') / self.dt)))
-        self.raw_history = deque(maxlen=self.tare_samples)
-        self.sensor_bias = np.zeros(3)
-        self.tared = False
+        self.sensor_tare = SensorFrameTare(max(2, int(round(gp('tare_window_s') / self.dt))),
+                                           self.conditioner.still_threshold_n)
         self.reference_timeout_ns = int(gp('reference_timeout_s') * 1e9)
 
         self.q = None                    # latest measured joint angles, rad
@@ -197,8 +194,8 @@ class AdmittanceNode(Node):
         try:
             # The bias is fixed in the sensor frame: remove it there, before the rotation, so the
             # tare stays right as the arm turns.
-            f_raw = sensor_to_task(f_sensor - self.sensor_bias, o_task.rotation.T @ o_ft.rotation)
-            self.raw_history.append(f_sensor)
+            f_raw = sensor_to_task(self.sensor_tare.remove(f_sensor), o_task.rotation.T @ o_ft.rotation)
+            self.sensor_tare.record(f_sensor)
             force = self.conditioner.update(f_raw)
             offset = np.array(self.filter.update(force[0], force[1]))
             tau = self.mapping.external_torques(q, force)
@@ -251,7 +248,7 @@ class AdmittanceNode(Node):
         s.workspace_limited = bool(result.limited)
         s.reference_stale = self._reference_stale()
         s.wrench_stale = False
-        s.tared = bool(self.tared)
+        s.tared = bool(self.sensor_tare.tared)
         if result.limited:
             s.note = f'workspace limited: {result.reason}'
         elif self.reference_arrival is None:
@@ -285,29 +282,14 @@ class AdmittanceNode(Node):
 
     # ------------------------------------------------------------------ services
     def _srv_tare(self, _req, res):
-        res.success, res.message = self._tare()
+        # The bias of the recent raw sensor-frame forces; refused if they varied.
+        result = self.sensor_tare.take()
+        res.success, res.message = result.ok, result.reason
         if res.success:
             self.get_logger().info(f'admittance/tare: {res.message}')
         else:
             self.get_logger().warning(f'admittance/tare: {res.message}')
         return res
-
-    def _tare(self):
-        """Average the recent raw sensor-frame forces into the bias; refuse if they varied."""
-        n = self.tare_samples
-        if len(self.raw_history) < n:
-            return False, f'tare refused: only {len(self.raw_history)} samples seen, {n} needed'
-        window = np.array(self.raw_history)[-n:]
-        mean, std = window.mean(axis=0), window.std(axis=0, ddof=1)
-        limit = self.conditioner.still_threshold_n
-        if np.any(std > limit):
-            return False, (f'tare refused: force varied during the {n}-sample window (std '
-                           f'{", ".join(f"{v:.3f}" for v in std)} N; still threshold {limit:g} N): keep the '
-                           'handle still, nobody touching it, and tare again; offset unchanged')
-        self.sensor_bias = mean
-        self.tared = True
-        return True, (f'tared over {n} samples: sensor-frame bias x {mean[0]:.3f} N, y {mean[1]:.3f} N, '
-                      f'z {mean[2]:.3f} N')
 
     # ------------------------------------------------------------------ parameters
     def _on_set_parameters(self, params):
