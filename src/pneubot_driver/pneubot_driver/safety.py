@@ -34,7 +34,10 @@ late cycles in a row         ``10 late cycles in a row``           timing
 The first two act when the command arrives, the rest in :meth:`step`.  While
 latched, the first cause is kept as the reason; later triggers do not
 restart the ramp.  A command outside the valve range is clamped and counted,
-not latched: saturation is normal operation.
+not latched: saturation is normal operation.  A command stamped more than
+``timeouts.command`` ago, or in the future, is refused and counted, not
+latched, when the caller gives the time on the stamps' clock
+(:meth:`SafetySupervisor.on_command`, ``stamp_now_s``).
 
 Safe state ("float"): per joint the voltage that balances the modelled
 residual gravity torque at the current pose, with velocity damping,
@@ -116,11 +119,16 @@ __all__ = [
     'SafetySupervisor',
     'make_float_voltage',
     'samples_fresh',
+    'STAMP_SLACK_S',
 ]
 
 # Float-time slack: 1 ns, far below any cycle, so that an elapsed time
 # computed as a difference of sums of 0.01 s is not judged late by rounding.
 _TIME_EPS_S = 1e-9
+
+STAMP_SLACK_S = 0.001
+"""s: a command stamped later than now by more than this is refused (see
+:meth:`SafetySupervisor.on_command`, ``stamp_now_s``)."""
 
 PerJoint = Union[float, Sequence[float]]
 FloatVoltage = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -437,10 +445,16 @@ class SafetyInputs:
 
 @dataclass(frozen=True)
 class CommandVerdict:
-    """Answer to one valve command: ``accepted`` and why not, if not."""
+    """Answer to one valve command: ``accepted`` and why not, if not.
+
+    ``stale_stamp`` is True when it was refused for its stamp alone: older
+    than ``timeouts.command`` or in the future (see
+    :meth:`SafetySupervisor.on_command`, ``stamp_now_s``).
+    """
 
     accepted: bool
     reason: str
+    stale_stamp: bool = False
 
 
 @dataclass(frozen=True)
@@ -471,7 +485,8 @@ class SafetyOutput:
         stopped) was outside [u_min, u_max] and was clamped.
     counts : dict of str to int
         Running counters: ``accepted`` commands; ``refused`` commands
-        (malformed, non-finite, stale demand); ``duplicates`` (stamp not
+        (malformed, non-finite, stale demand, stamp too old or in the
+        future); ``duplicates`` (stamp not
         newer than the last accepted one: duplicate or out of order);
         ``clamped`` (joint-cycles clamped); ``late`` (late cycles in
         total); ``late_in_row`` (current run of late cycles).
@@ -657,7 +672,8 @@ class SafetySupervisor:
     # -- commands -----------------------------------------------------------
     def on_command(self, now_s: float, stamp_s: float, u: Sequence[float],
                    demand_age_s: float,
-                   joint_names: Sequence[str]) -> CommandVerdict:
+                   joint_names: Sequence[str],
+                   stamp_now_s: Optional[float] = None) -> CommandVerdict:
         """Check one ``/valve_command`` and store it if it is good.
 
         Parameters
@@ -672,19 +688,40 @@ class SafetySupervisor:
             Age of the joint demand the servo used, s.
         joint_names : sequence of str
             Joint names of the command; any order, each joint exactly once.
+        stamp_now_s : float, optional
+            The time of arrival on the clock of the stamps, s.  When given,
+            a command stamped more than ``command_timeout_s`` before it, or
+            more than :data:`STAMP_SLACK_S` after it, is refused first,
+            whatever else it holds: it answers an old sample (it would act
+            on an old pose) or none yet.  None: the stamps' age is not
+            checked, for a caller whose ``now_s`` is on another clock than
+            the stamps (``pneubot_driver``: ``now_s`` monotonic, the stamps
+            ROS time).  ``pneubot_sim`` passes its ``now_s``: one clock.
 
         Returns
         -------
         CommandVerdict
-            Refused: wrong names or length, a non-numeric value; NaN/Inf in
-            the voltages, stamp or age (latches); a stamp not newer than
-            the last accepted one (counted as a duplicate, not latched); a
-            demand older than ``demand_timeout_s`` (latches "joint demand
-            stale").  A refused command never reaches the valves and does
-            not feed the command watchdog.
+            Refused: a stamp too old or in the future (``stale_stamp``;
+            counted as refused, not latched); wrong names or length, a
+            non-numeric value; NaN/Inf in the voltages, stamp or age
+            (latches); a stamp not newer than the last accepted one
+            (counted as a duplicate, not latched); a demand older than
+            ``demand_timeout_s`` (latches "joint demand stale").  A
+            refused command never reaches the valves and does not feed the
+            command watchdog.
         """
         now_s = self._finite_time(now_s, 'now_s')
+        if stamp_now_s is not None:
+            stamp_now_s = self._finite_time(stamp_now_s, 'stamp_now_s')
         with self._lock:
+            if stamp_now_s is not None:
+                stale = self._stamp_outside_window(stamp_now_s, stamp_s)
+                if stale is not None:
+                    # Not kept as the last refusal that blocks a reset: a late command says
+                    # nothing of the next one, and a servo that is only late is caught by the
+                    # command watchdog.
+                    self._counts['refused'] += 1
+                    return CommandVerdict(False, stale, stale_stamp=True)
             names = list(joint_names)
             if len(names) != self._n or set(names) != set(self._names):
                 return self._refuse(
@@ -855,6 +892,26 @@ class SafetySupervisor:
         counts = dict(self._counts)
         counts['late_in_row'] = self._late_in_row
         return counts
+
+    def _stamp_outside_window(self, stamp_now_s: float,
+                              stamp_s: Any) -> Optional[str]:
+        """Why a command stamped ``stamp_s`` is too old or too new at
+        ``stamp_now_s``, or None; a stamp that is not a finite number is left
+        to the checks that follow (it latches)."""
+        try:
+            stamp = float(stamp_s)
+        except (TypeError, ValueError):
+            return None
+        if not math.isfinite(stamp):
+            return None
+        age_s = stamp_now_s - stamp
+        limit_s = self._config.command_timeout_s
+        if -STAMP_SLACK_S <= age_s <= limit_s:
+            return None
+        what = (f'{age_s * 1e3:.0f} ms old (more than timeouts.command '
+                f'{limit_s * 1e3:.0f} ms)' if age_s > 0
+                else f'{-age_s * 1e3:.0f} ms in the future')
+        return f'stamped {stamp:.6f} s: {what}'
 
     def _refuse(self, why: str) -> CommandVerdict:
         self._counts['refused'] += 1

@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 
 from pneubot_driver.errors import DriverConfigError
 from pneubot_driver.safety import (
+    STAMP_SLACK_S,
     SafetyConfig,
     SafetyInputs,
     SafetyState,
@@ -516,6 +517,53 @@ def test_duplicate_and_out_of_order_stamps_refused_not_latched():
     np.testing.assert_array_equal(out.u, [1.0, 1.0, 1.0])
     assert out.counts['duplicates'] == 2
     assert out.counts['refused'] == 0
+
+
+def test_stale_and_future_stamps_refused_counted_never_applied():
+    rig = Rig().start()
+    t = rig.t
+    sup = rig.sup
+    assert sup.on_command(t, t, [1.0, 1.0, 1.0], 0.0, NAMES, stamp_now_s=t).accepted
+    accepted0 = sup.counts['accepted']
+    old = sup.on_command(t, t - 0.06, [2.0, 2.0, 2.0], 0.0, NAMES, stamp_now_s=t)
+    assert (old.accepted, old.stale_stamp) == (False, True)
+    assert old.reason == f'stamped {t - 0.06:.6f} s: 60 ms old (more than timeouts.command 50 ms)'
+    future = sup.on_command(t, t + 0.002, [3.0, 3.0, 3.0], 0.0, NAMES, stamp_now_s=t)
+    assert (future.accepted, future.stale_stamp) == (False, True)
+    assert future.reason == f'stamped {t + 0.002:.6f} s: 2 ms in the future'
+    # refused first, whatever else the command holds: a NaN in a stale command does not latch
+    nan = sup.on_command(t, t - 0.3, [math.nan, 0.0, 0.0], 0.0, NAMES, stamp_now_s=t)
+    assert nan.stale_stamp and sup.state == SafetyState.OK
+    out = sup.step(rig.inputs())
+    assert out.state == SafetyState.OK
+    np.testing.assert_array_equal(out.u, [1.0, 1.0, 1.0])        # the last good command, still
+    assert out.counts['refused'] == 3 and out.counts['duplicates'] == 0
+    assert out.counts['accepted'] == accepted0
+    # inside the window (and newer than the last accepted): 40 ms old, and ahead by less than
+    # the slack, both accepted
+    rig.k += 5
+    t = rig.t
+    inside_old = sup.on_command(t, t - 0.04, [4.0, 4.0, 4.0], 0.0, NAMES, stamp_now_s=t)
+    inside_new = sup.on_command(t, t + 0.5 * STAMP_SLACK_S, [5.0, 5.0, 5.0], 0.0, NAMES, stamp_now_s=t)
+    assert inside_old.accepted and inside_new.accepted and not inside_new.stale_stamp
+    np.testing.assert_array_equal(sup.step(rig.inputs()).u, [5.0, 5.0, 5.0])
+
+
+def test_stale_stamps_not_checked_without_the_stamps_clock_and_do_not_block_a_reset():
+    rig = Rig().start()
+    t = rig.t
+    # no stamp_now_s (the driver: now_s monotonic, stamps ROS time): a stamp 1.7e9 s ahead is accepted
+    assert rig.sup.on_command(t, 1.7e9 + t, [1.0, 1.0, 1.0], 0.0, NAMES).accepted
+    rig.sup.step(rig.inputs())
+    rig.k += 1
+    rig.sup.stop()
+    t = rig.t
+    assert rig.sup.on_command(t, 1.7e9 + t, [2.0, 2.0, 2.0], 0.0, NAMES).accepted
+    # a late command is refused, but is not "the last command refused" that keeps a latch:
+    # its stamp says nothing of the next one (a servo only late is the watchdog's)
+    assert rig.sup.on_command(t, t - 0.2, [3.0, 3.0, 3.0], 0.0, NAMES, stamp_now_s=t).stale_stamp
+    assert rig.sup.reset(rig.inputs()) == (True, 'reset; cleared: stop requested')
+    np.testing.assert_array_equal(rig.sup.step(rig.inputs()).u, [2.0, 2.0, 2.0])
 
 
 def test_duplicates_do_not_feed_the_watchdog():

@@ -38,7 +38,6 @@ from pneubot_sim.plant import Plant, SimConfigError, load_plant_config
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-STAMP_SLACK_S = 0.001   # s, a command stamped later than now by more than this is refused
 
 
 class SimNode(Node):
@@ -125,7 +124,7 @@ class SimNode(Node):
         self.saturation_count = 0
         self.refused_count = 0
         self.late_count = 0
-        self.shape_refused = 0  # malformed or stale-stamped commands refused here, before the safety module
+        self.shape_refused = 0  # malformed commands refused here, before the safety module
         self.last_warn = {}
         self.last_output = None
         self._publish_status(SafetyState.NOT_STARTED, 'not started', 'pneubot_sim')
@@ -264,20 +263,15 @@ class SimNode(Node):
             self.refused_count += 1
             self._warn('shape', f'refused {verdict_reason}')
             return
-        # A command answers one of this node's samples: its stamp is at most timeouts.command old
-        # and never in the future (same clock). A late one would act on an old pose: refuse it.
-        age_s = now - stamp_s
-        limit_s = self.safety.config.command_timeout_s
-        if not (-STAMP_SLACK_S <= age_s <= limit_s):
-            self.shape_refused += 1
-            self.refused_count += 1
-            what = f'{age_s * 1e3:.0f} ms old (more than timeouts.command {limit_s * 1e3:.0f} ms)' \
-                if age_s > 0 else f'{-age_s * 1e3:.0f} ms in the future'
-            self._warn('stamp', f'refused valve_command stamped {stamp_s:.6f} s: {what}')
-            return
         # The oldest joint demand governs; np.max (unlike max) lets a NaN age through to the check.
         age = float(np.max(msg.demand_age)) if len(msg.demand_age) else 0.0
-        verdict = self.safety.on_command(now, stamp_s, list(msg.voltage), age, list(msg.name))
+        # A command answers one of this node's samples, stamped on the clock of now: the safety
+        # module refuses it first if its stamp is more than timeouts.command old or in the future.
+        verdict = self.safety.on_command(now, stamp_s, list(msg.voltage), age, list(msg.name), stamp_now_s=now)
+        if verdict.stale_stamp:
+            self.refused_count += 1
+            self._warn('stamp', f'refused valve_command {verdict.reason}')
+            return
         if not verdict.accepted:
             # Throttle per kind of refusal: the reason without its numbers (stamps, ages).
             self._warn(re.sub(r'[-+]?\d+(\.\d+)?', '#', verdict.reason.split(':')[0]),
