@@ -30,6 +30,7 @@ from pneubot_description.model import JOINT_NAMES, RobotModel
 from pneubot_description.node_support import (parameter_descriptor as _desc, run_node,
                                               stamp_from_seconds as _stamp, stamp_to_seconds as _seconds)
 from pneubot_description.paths import resource_path
+from pneubot_driver.estimate import VelocityEstimator
 from pneubot_driver.safety import (SafetyConfig, SafetyInputs, SafetyState, SafetySupervisor,
                                    make_float_voltage, samples_fresh)
 from pneubot_msgs.msg import SafetyStatus, ValveCommand, ValveState
@@ -38,6 +39,7 @@ from pneubot_sim.plant import Plant, SimConfigError, load_plant_config
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+VELOCITY_GAIN = 0.3     # per sample, low-pass gain of the velocity estimate (5.7 Hz at 100 Hz)
 
 
 class SimNode(Node):
@@ -119,8 +121,7 @@ class SimNode(Node):
         self.k_sim = 0
         self.gap_until = -1.0
         self.last_sample_t = None
-        self.prev_q = None
-        self.qd_est = np.zeros(3)
+        self.velocity = VelocityEstimator(self.dt, VELOCITY_GAIN, len(JOINT_NAMES))
         self.saturation_count = 0
         self.refused_count = 0
         self.late_count = 0
@@ -139,6 +140,25 @@ class SimNode(Node):
             f'pneubot_sim {gp("clock_mode")} at {cfg.control_rate_hz:.0f} Hz (physics '
             f'{cfg.physics_rate_hz:.0f} Hz), patient {gp("patient.kind")}, cross-talk '
             f'{"on" if cfg.crosstalk_enabled else "off"}')
+
+    # The velocity estimator's state under the names the node tests use to home the arm.
+    @property
+    def prev_q(self):
+        """Measured angles of the last sample, rad; None before the first."""
+        return self.velocity.previous
+
+    @prev_q.setter
+    def prev_q(self, q):
+        self.velocity.previous = None if q is None else np.array(q, dtype=float)
+
+    @property
+    def qd_est(self):
+        """Estimated joint velocities, rad/s."""
+        return self.velocity.estimate
+
+    @qd_est.setter
+    def qd_est(self, qd):
+        self.velocity.estimate = np.array(qd, dtype=float)
 
     # ------------------------------------------------------------------ time
     def _now(self):
@@ -198,9 +218,7 @@ class SimNode(Node):
             return None
         s = self.plant.sample()
         stamp = _stamp(now)
-        if self.prev_q is not None:
-            self.qd_est = 0.7 * self.qd_est + 0.3 * (s.q_meas - self.prev_q) / self.dt
-        self.prev_q = s.q_meas.copy()
+        self.velocity.update(s.q_meas)
         self.last_sample_t = now
         js = JointState()
         js.header.stamp = stamp

@@ -1,0 +1,109 @@
+"""Velocity estimate: a first-order low-pass of the differentiated angle, checked against its equation."""
+
+import math
+
+import numpy as np
+import pytest
+
+from pneubot_driver.errors import DriverConfigError
+from pneubot_driver.estimate import VelocityEstimator
+
+DT = 0.01
+
+
+def test_constant_velocity_is_approached_geometrically():
+    # A ramp of v rad/s: after n differences the estimate is v (1 - (1 - a)^n).
+    v = np.array([0.5, -1.0, 2.0])
+    a = 0.3
+    est = VelocityEstimator(DT, a, 3)
+    q0 = np.array([0.1, -0.2, 0.3])
+    np.testing.assert_array_equal(est.update(q0), np.zeros(3))     # the first sample only sets q_{k-1}
+    for n in range(1, 40):
+        out = est.update(q0 + v * DT * n)
+        np.testing.assert_allclose(out, v * (1.0 - (1.0 - a) ** n), rtol=1e-9, atol=1e-12)
+    assert np.all(np.abs(out - v) < 1e-5 * np.abs(v))
+
+
+def test_the_sims_gain_gives_its_old_numbers_bit_for_bit():
+    # pneubot_sim had qd = 0.7 qd + 0.3 dq / dt inline; the estimator with a = 0.3 is the same floats.
+    rng_q = np.random.default_rng(7)
+    est = VelocityEstimator(DT, 0.3, 3)
+    qd, prev = np.zeros(3), None
+    q = rng_q.normal(0.0, 1.0, 3)
+    for _ in range(2000):
+        q = q + rng_q.normal(0.0, 0.01, 3)
+        if prev is not None:
+            qd = 0.7 * qd + 0.3 * (q - prev) / DT
+        prev = q.copy()
+        np.testing.assert_array_equal(est.update(q), qd)
+
+
+def test_cutoff_gain_and_the_minus_3_db_point():
+    cutoff = 10.0
+    est = VelocityEstimator.from_cutoff(cutoff, DT, 1)
+    assert est.gain == pytest.approx(1.0 - math.exp(-2.0 * math.pi * cutoff * DT), rel=1e-15)
+    # q = sin(w t) / w: a true velocity of amplitude 1 at the cut-off
+    w = 2.0 * math.pi * cutoff
+    t = DT * np.arange(2000)
+    y = np.array([est.update([math.sin(w * tk) / w])[0] for tk in t])
+    basis = np.column_stack((np.sin(w * t[500:]), np.cos(w * t[500:])))
+    amplitude = math.hypot(*np.linalg.lstsq(basis, y[500:], rcond=None)[0])
+    # exactly the discrete filter a (1 - z^-1) / dt / (1 - (1 - a) z^-1), divided by w ...
+    a = est.gain
+    z = np.exp(1j * w * DT)
+    assert amplitude == pytest.approx(abs(a * (1.0 - 1.0 / z) / DT / (1.0 - (1.0 - a) / z)) / w, rel=1e-3)
+    # ... which is the continuous low-pass's 1/sqrt(2), up to sampling effects of (w dt)^2
+    assert amplitude == pytest.approx(1.0 / math.sqrt(2.0), rel=0.05)
+
+
+def test_same_filter_as_the_increment_form_to_rounding():
+    # v += a (raw - v), as the servo core writes it: the same filter, other rounding.
+    est = VelocityEstimator.from_cutoff(10.0, DT, 3)
+    a = est.gain
+    rng = np.random.default_rng(11)
+    q = np.zeros(3)
+    prev, v = q.copy(), np.zeros(3)
+    est.update(q)
+    for _ in range(1000):
+        q = q + rng.normal(0.0, 0.01, 3)
+        v = v + a * ((q - prev) / DT - v)
+        prev = q.copy()
+        np.testing.assert_allclose(est.update(q), v, rtol=1e-9, atol=1e-12)
+
+
+def test_reset_zeroes_the_estimate_and_takes_the_pose():
+    est = VelocityEstimator(DT, 0.5, 2)
+    est.update([0.0, 0.0])
+    est.update([0.1, -0.1])
+    assert np.all(est.estimate != 0.0)
+    kept = est.estimate
+    est.reset([1.0, 1.0])
+    np.testing.assert_array_equal(est.estimate, [0.0, 0.0])
+    np.testing.assert_array_equal(kept, [5.0, -5.0])                  # a returned estimate is never changed
+    np.testing.assert_allclose(est.update([1.01, 1.0]), [0.5, 0.0])   # differenced from the reset pose
+    est.reset()
+    assert est.previous is None
+    np.testing.assert_array_equal(est.update([3.0, 3.0]), [0.0, 0.0])
+
+
+@pytest.mark.parametrize('make, text', [
+    (lambda: VelocityEstimator(DT, 0.0, 3), 'gain = 0.0'),
+    (lambda: VelocityEstimator(DT, 1.5, 3), r'gain = 1.5: allowed range \(0, 1\]'),
+    (lambda: VelocityEstimator(0.0, 0.3, 3), 'dt_s = 0.0 s'),
+    (lambda: VelocityEstimator(DT, math.nan, 3), 'gain = nan'),
+    (lambda: VelocityEstimator(DT, 0.3, 0), 'n_joints = 0'),
+    (lambda: VelocityEstimator.from_cutoff(50.0, DT, 3), r'cut-off = 50.0 Hz: allowed \(0, 50\) Hz'),
+    (lambda: VelocityEstimator.from_cutoff(-1.0, DT, 3), 'cut-off = -1.0 Hz'),
+])
+def test_bad_settings_are_refused(make, text):
+    with pytest.raises(DriverConfigError, match=text):
+        make()
+
+
+def test_a_sample_of_the_wrong_size_changes_nothing():
+    est = VelocityEstimator(DT, 0.5, 3)
+    est.update([0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match='2 angles for 3 joints'):
+        est.update([1.0, 1.0])
+    np.testing.assert_array_equal(est.previous, [0.0, 0.0, 0.0])
+    np.testing.assert_allclose(est.update([0.01, 0.0, 0.0]), [0.5, 0.0, 0.0])
