@@ -48,9 +48,11 @@ class ServoNode(Node):
         p('lockstep_wait_s', 0.5, _desc('s, wall time to wait for the demand stamped like the joint states (lockstep)', 0.001, 10.0))
         for j in JOINT_NAMES:
             g = d.pid[j]
-            p(f'pid.{j}.kp', g.kp, _desc(f'V/rad, proportional gain of {j}', 0.0, 100.0))
-            p(f'pid.{j}.ki', g.ki, _desc(f'V/(rad s), integral gain of {j}', 0.0, 1000.0))
-            p(f'pid.{j}.kd', g.kd, _desc(f'V s/rad, derivative gain of {j}', 0.0, 10.0))
+            # Ranges of what a loop with a +-0.12 V valve can use: kp 5 V/rad turns 0.5 mrad of
+            # potentiometer noise into 2.5 mV per sample and 24 mrad of error into the full range.
+            p(f'pid.{j}.kp', g.kp, _desc(f'V/rad, proportional gain of {j}', 0.0, 5.0))
+            p(f'pid.{j}.ki', g.ki, _desc(f'V/(rad s), integral gain of {j}', 0.0, 20.0))
+            p(f'pid.{j}.kd', g.kd, _desc(f'V s/rad, derivative gain of {j}', 0.0, 0.2))
             r = d.rst[j]
             p(f'pole_placement.{j}.a', list(r.a), _desc(f'a1, a2, ... of the identified A(z^-1) of {j}'))
             p(f'pole_placement.{j}.b', list(r.b), _desc(f'b0, b1, ... of B(z^-1) of {j} (rad/V)'))
