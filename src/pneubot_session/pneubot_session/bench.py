@@ -109,6 +109,7 @@ class Check:
     limit: float
     unit: str = ''
     kind: str = 'floor'       # 'floor' (the issue's Floors section) or 'spec' (DESIGN.md)
+    timing: bool = False      # a wall-clock figure of this machine (CI checks the others only)
 
     _OPS = {'<=': lambda v, lim: v <= lim, '<': lambda v, lim: v < lim,
             '>=': lambda v, lim: v >= lim, '>': lambda v, lim: v > lim}
@@ -134,7 +135,7 @@ class Check:
 
     def to_dict(self):
         return {'name': self.name, 'value': _jsonable(self.value), 'op': self.op, 'limit': self.limit,
-                'unit': self.unit, 'kind': self.kind, 'passed': self.passed}
+                'unit': self.unit, 'kind': self.kind, 'timing': self.timing, 'passed': self.passed}
 
 
 @dataclass
@@ -1226,14 +1227,14 @@ def exp_timing(bench):
                             f'{_fmt(per["p50"])} / {_fmt(per["p99"])} / {_fmt(per["max"])}', f'{1e3 / rate:g}'))
         exp.rows.append(Row(f'{tag}: missed samples (skipped + unanswered) (%)',
                             f'{_fmt(s["missed_pct"])} ({s["skipped"]} + {s["unanswered"]} of {s["expected"]})', '',
-                            Check('missed samples at 100 Hz', s['missed_pct'], '<', 0.1, '%') if rate == 100.0
+                            Check('missed samples at 100 Hz', s['missed_pct'], '<', 0.1, '%', timing=True) if rate == 100.0
                             else None))
         exp.rows.append(Row(f'{tag}: late commands (after the next sample) (%)',
                             f'{_fmt(s["late_pct"])} ({s["late"]})'))
         exp.rows.append(Row(f'{tag}: round trip sample → command p50 / p99 / max (ms)',
                             f'{_fmt(lat["p50"])} / {_fmt(lat["p99"])} / {_fmt(lat["max"])}',
                             'bare prototype p99 3.5-4.8',
-                            Check('round-trip latency p99 at 100 Hz', lat['p99'], '<', 8.0, 'ms') if rate == 100.0
+                            Check('round-trip latency p99 at 100 Hz', lat['p99'], '<', 8.0, 'ms', timing=True) if rate == 100.0
                             else None))
         exp.rows.append(Row(f'{tag}: one way sample → bench p50 / p99 (ms)',
                             f'{_fmt(one["p50"])} / {_fmt(one["p99"])}'))
@@ -1326,7 +1327,7 @@ def exp_speed(bench):
     exp.rows = [
         Row('batch real-time factor, best / median of 3 (wall)', f'{_fmt(best)} / {_fmt(float(np.median(rtf)))}',
             'README: 26-33 (calibration runs)',
-            Check('batch real-time factor (best of 3)', best, '>=', 20.0)),
+            Check('batch real-time factor (best of 3)', best, '>=', 20.0, timing=True)),
         Row('batch real-time factor, CPU time (median)', _fmt(float(np.median(cpu_rtf)))),
         Row('lockstep graph real-time factor, 100 Hz (4 node processes)', _fmt(lock)),
     ]
@@ -1443,7 +1444,7 @@ def exp_endurance(bench):
                         f'{_fmt(worst)} (latched {", ".join(_fmt(t["latched_ms"]) for t in trials)})',
                         f'≤ {STOP_SPEC_MS:g}',
                         Check('protective-stop latency after kill -9 of the servo (worst)', worst, '<=',
-                              STOP_SPEC_MS, 'ms', kind='spec')))
+                              STOP_SPEC_MS, 'ms', kind='spec', timing=True)))
     if bench.quick:
         exp.notes.append('Quick run: the recorded sessions are left out; the stop latency comes from experiment 6\'s '
                          'realtime graph.')
