@@ -29,6 +29,7 @@ from pneubot_control.errors import ControlConfigError
 from pneubot_control.linearise import Lineariser
 from pneubot_control.pid import Pid, PidGains
 from pneubot_control.rst import RstController, design_rst
+from pneubot_driver.estimate import VelocityEstimator
 
 __all__ = ['RstSpec', 'ServoConfig', 'ServoStep', 'Servo', 'CONTROLLERS']
 
@@ -129,9 +130,8 @@ class Servo:
             Lineariser(lambda th, j=j: float(model.linearising_gain(j, th))) if config.linearise
             else Lineariser.identity() for j in config.joints]
         self._controllers = self._build(config)
-        self._prev_q = None
-        self._vel = np.zeros(self.n)
-        self._alpha = 1.0 - math.exp(-2.0 * math.pi * config.velocity_filter_hz * config.dt_s)
+        # The velocity estimate the paper used: the differentiated potentiometer angle, low-passed.
+        self._velocity = VelocityEstimator.from_cutoff(config.velocity_filter_hz, config.dt_s, self.n)
         self._last_feedback = np.zeros(self.n)
         self._origin = np.zeros(self.n)
         self._last_demand = np.zeros(self.n)
@@ -168,6 +168,11 @@ class Servo:
             for i, ctl in enumerate(new):
                 ctl.reset(float(measured[i] - self._origin[i]), float(self._last_feedback[i]),
                           demand=float(self._last_demand[i] - self._origin[i]))
+        if (config.velocity_filter_hz, config.dt_s) != (self.cfg.velocity_filter_hz, self.cfg.dt_s):
+            # A new cut-off takes effect at once; the estimate and the last angle carry over.
+            old = self._velocity
+            self._velocity = VelocityEstimator.from_cutoff(config.velocity_filter_hz, config.dt_s, self.n)
+            self._velocity.estimate, self._velocity.previous = old.estimate, old.previous
         self.cfg = config
         self._controllers = new
         self.linearisers = [
@@ -185,8 +190,7 @@ class Servo:
             ctl.reset(0.0, float(fb[i]))
         self._last_feedback = fb.copy()
         self._last_demand = self._origin.copy()
-        self._prev_q = np.asarray(measured, dtype=float).copy()
-        self._vel = np.zeros(self.n)
+        self._velocity.reset(measured)
 
     def holding_feedback(self, measured):
         """U_des that balances gravity at the measured pose (torque-linear V): a bumpless start.
@@ -209,11 +213,7 @@ class Servo:
         d_raw = np.asarray(demand, dtype=float)
         d = np.clip(d_raw, self.lower, self.upper)
         clamped = d != d_raw
-        if self._prev_q is None:
-            self._prev_q = q.copy()
-        raw_vel = (q - self._prev_q) / cfg.dt_s
-        self._vel = self._vel + self._alpha * (raw_vel - self._vel)
-        self._prev_q = q.copy()
+        vel = self._velocity.update(q)
         ff = np.zeros(self.n)
         if cfg.feedforward and tau_ex is not None:
             ff = -np.asarray(tau_ex, dtype=float) / self.k_tau
@@ -240,4 +240,4 @@ class Servo:
             u[i] = min(max(u_act, -lim), lim)
         self._last_feedback = fb
         self._last_demand = d.copy()
-        return ServoStep(d, q, d - q, self._vel.copy(), fb, ff, u_unsat, u, clamped, lin_clamped)
+        return ServoStep(d, q, d - q, vel, fb, ff, u_unsat, u, clamped, lin_clamped)

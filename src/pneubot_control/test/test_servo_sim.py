@@ -1,4 +1,6 @@
 """The servo against the simulator (batch API): the paper's Sections 3, 4 and 6 claims, as numbers."""
+import math
+
 import numpy as np
 import pytest
 import yaml
@@ -212,3 +214,22 @@ def test_a_gain_change_with_a_holding_error_continues_from_the_last_output(shipp
           f'(a zero-error restart would step by {naive * 1e3:.1f} mV)')
     assert abs(errors[k_change]) > 2e-3                  # a real error to step on
     assert jump < 0.05 * naive
+
+
+def test_a_new_velocity_filter_cutoff_takes_effect_at_once(shipped, model):
+    """velocity_filter_hz changed at run time: the estimate continues, with the new low-pass."""
+    q0 = model.ik(model.home_xy)
+    cfg = ServoConfig(**{**shipped.__dict__, 'controller': 'pid', 'velocity_filter_hz': 10.0})
+    fast, slow = Servo(cfg, model), Servo(cfg, model)
+    for s in (fast, slow):
+        s.reset(q0)
+    ramp = lambda k: q0 + np.array([0.0, 0.0, 0.2 * 0.01 * k])  # noqa: E731 - 0.2 rad/s on joint3
+    for k in range(1, 50):
+        v_before = [s.update(ramp(k), q0).velocity_estimate[2] for s in (fast, slow)]
+    slow.reconfigure(ServoConfig(**{**cfg.__dict__, 'velocity_filter_hz': 0.5}), ramp(49))
+    # The ramp stops: the 10 Hz estimate falls by exp(-2 pi 10 dt) = 0.53 per sample, the 0.5 Hz one by 0.97.
+    v_after = [s.update(ramp(49), q0).velocity_estimate[2] for s in (fast, slow)]
+    print(f'before {v_before}, one sample after the ramp stops {v_after} rad/s')
+    assert v_before[0] == pytest.approx(0.2, rel=1e-3) and v_before[1] == pytest.approx(0.2, rel=1e-3)
+    assert v_after[0] == pytest.approx(0.2 * math.exp(-2 * math.pi * 10.0 * 0.01), rel=1e-6)
+    assert v_after[1] == pytest.approx(0.2 * math.exp(-2 * math.pi * 0.5 * 0.01), rel=1e-3)
