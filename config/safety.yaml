@@ -16,8 +16,8 @@ safety:
     u_min: -0.12       # V, [-100, 0): lowest control voltage (scalar or per joint), the valves' range (config/robot.yaml u_limit_v); below is clamped and counted, not latched
     u_max: 0.12        # V, (0, 100]: highest control voltage (scalar or per joint); 0 V = equal chamber pressures
   workspace:           # task frame: origin on the joint2 axis, x vertical up, y horizontal reach; bounds included
-    x_min: -0.45       # m, [-5, 5]
-    x_max: 0.35        # m, [-5, 5], > x_min
+    x_min: -0.50       # m, [-5, 5]; 5 cm outside config/robot.yaml's workspace, the box the admittance
+    x_max: 0.40        # m, [-5, 5], > x_min; holds the demand in (a demand at its edge must not latch)
     y_min: 0.20        # m, [-5, 5]
     y_max: 0.80        # m, [-5, 5], > y_min
   float:

@@ -194,8 +194,8 @@ class TaskWorkspace:
     y horizontal reach away from the base; all bounds in m.
     """
 
-    x_min: float = -0.45
-    x_max: float = 0.35
+    x_min: float = -0.50
+    x_max: float = 0.40
     y_min: float = 0.20
     y_max: float = 0.80
 
@@ -220,7 +220,7 @@ class TaskWorkspace:
         return self.x_min <= x <= self.x_max and self.y_min <= y <= self.y_max
 
     def describe(self) -> str:
-        """The box as text, e.g. ``x [-0.45, 0.35] y [0.2, 0.8] m``."""
+        """The box as text, e.g. ``x [-0.5, 0.4] y [0.2, 0.8] m``."""
         return (f'x [{self.x_min:g}, {self.x_max:g}] '
                 f'y [{self.y_min:g}, {self.y_max:g}] m')
 
@@ -984,6 +984,15 @@ class SafetySupervisor:
             return 'no valve command received', 'watchdog'
         elapsed = now_s - self._cmd_arrival_s
         if elapsed > cfg.command_timeout_s + _TIME_EPS_S:
+            # This cycle itself came too late (a starved or stalled loop) while the command of
+            # the previous sample did come: no sample was out to answer, so the cause is the
+            # timing, not a silent controller.
+            last = self._last_step_s
+            if not for_reset and inputs.late and last is not None and \
+                    now_s - last > cfg.command_timeout_s + _TIME_EPS_S and \
+                    self._cmd_arrival_s >= last - _TIME_EPS_S:
+                return (f'control cycle {(now_s - last) * 1e3:.0f} ms after the previous '
+                        f'(more than timeouts.command {cfg.command_timeout_s * 1e3:.0f} ms)'), 'timing'
             return f'no valve command for {elapsed * 1e3:.0f} ms', 'watchdog'
         if for_reset and self._last_refusal is not None:
             return f'last valve command refused: {self._last_refusal}', \

@@ -273,12 +273,12 @@ def test_nan_demand_age_latches():
 
 def test_workspace_latches():
     rig = Rig().start()
-    assert rig.cycle(endpoint_xy=np.array([0.35, 0.8])).state == \
+    assert rig.cycle(endpoint_xy=np.array([0.40, 0.8])).state == \
         SafetyState.OK  # on the boundary: inside
     trigger_and_check(
-        rig, 12, 'end-point (x=0.400, y=0.500) m outside workspace '
-        'x [-0.45, 0.35] y [0.2, 0.8] m', 'workspace',
-        endpoint_xy=np.array([0.40, 0.5]))
+        rig, 12, 'end-point (x=0.450, y=0.500) m outside workspace '
+        'x [-0.5, 0.4] y [0.2, 0.8] m', 'workspace',
+        endpoint_xy=np.array([0.45, 0.5]))
 
 
 def test_force_ceiling_latches():
@@ -317,6 +317,21 @@ def test_late_cycles_in_a_row_latch():
     i = trigger_and_check(rig, 12, '10 late cycles in a row', 'timing',
                           late=True)
     assert i == 0
+
+
+def test_a_stalled_cycle_is_a_timing_stop_not_a_silent_controller():
+    """The loop itself stalls 200 ms after a command came in time: the stop names the timing."""
+    rig = Rig().start()
+    rig.k += 20                                   # no cycle (and so no sample) for 200 ms
+    out = rig.sup.step(rig.inputs(late=True))
+    assert out.state == SafetyState.PROTECTIVE_STOP
+    assert (out.reason, out.source) == ('control cycle 210 ms after the previous (more than '
+                                        'timeouts.command 50 ms)', 'timing')
+    # The control: cycles on time, the controller silent: the watchdog, as before.
+    rig = Rig().start()
+    outs = rig.run(8, send=False)
+    stop = outs[first_latched(outs)]
+    assert stop.source == 'watchdog' and stop.reason.startswith('no valve command for')
 
 
 def test_nine_late_then_one_on_time_does_not_latch():
