@@ -180,13 +180,35 @@ class StatusReport:
     warnings: list = field(default_factory=list)
 
 
+def settle_discovery(watcher, quiet_s=0.5, min_s=1.0, timeout_s=6.0):
+    """Spin until the graph this node sees (node names, topics) has not changed for ``quiet_s``.
+
+    A process that has just joined learns the others' nodes and topics over a moment, longer
+    on a loaded machine: asked at once, it reports a running node as down. At least ``min_s``,
+    at most ``timeout_s``; returns the seconds it took.
+    """
+    t0 = time.monotonic()
+    last, changed = None, t0
+    while True:
+        watcher.spin_for(0.1)
+        now = time.monotonic()
+        seen = (frozenset(watcher.node_names()),
+                frozenset(t for t, _ in watcher.node.get_topic_names_and_types()))
+        if seen != last:
+            last, changed = seen, now
+        if (now - t0 >= min_s and now - changed >= quiet_s) or now - t0 >= timeout_s:
+            return now - t0
+
+
 def graph_status(watcher, sample_s=2.0, timeout_s=2.0):
     """Nodes, latched safety state, K/C in force and topic rates measured over ``sample_s``.
 
+    First waits for this process's view of the graph to settle (:func:`settle_discovery`).
     Rates: messages received by a best-effort subscription per topic present
     in the graph, ``(n - 1) / (t_last - t_first)`` of their receive times (s);
     the same as ``ros2 topic hz`` over the window.
     """
+    settle_discovery(watcher)
     from rclpy.qos import qos_profile_sensor_data
 
     from pneubot_msgs.msg import SafetyStatus
