@@ -14,9 +14,9 @@ callback, then two control cycles of the whole chain.  Properties:
   joint limits;
 - each message is either used or refused with a warning that goes through the node's
   throttle (the sim's and servo's _warn(key, ...), 2 s per key, or a logger call with
-  throttle_duration_sec); the sim also counts each refused /valve_command (ValveState.
-  refused_count).  The servo, admittance and trajectory count refusals nowhere a user can
-  see: their state messages have no such field (reported, not fixed here).
+  throttle_duration_sec); and counted where a user sees it: the sim's ValveState.
+  refused_count, the servo's ServoState.refused_count, the admittance's
+  AdmittanceState.refused_count, the trajectory's count in its warning line.
 
 Then one real cross-process run per topic (test_bad_input_graph.py) with a few hundred messages.
 """
@@ -261,10 +261,11 @@ def test_joint_states(graph, model, data):
             ('servo', '_on_joints', lambda n, _: g.counts.get('valve_command', 0) > since.get('valve_command', 0))):
         n = g.nodes[node]
         before = n.q if node == 'admittance' else (n.endpoint if node == 'trajectory' else None)
-        logged0 = g.log_calls(node)
+        logged0, refused0 = g.log_calls(node), n.refused_count
         getattr(n, cb)(msg)
         used = used_fn(n, before)
         assert used or g.log_calls(node) > logged0, f'{node} neither used nor logged it'
+        assert used or n.refused_count == refused0 + 1, f'{node} did not count the refusal'
         _tally(f'/joint_states -> pneubot_{node}', used)
     # /therapy/start from whatever end-point the trajectory now holds: a reference, if any, is finite.
     from std_srvs.srv import Trigger
@@ -288,11 +289,12 @@ def test_joint_demand(graph, model, data):
     msg.header.stamp = _stamp(stamp, g.sim.t_sim)
     msg.name, msg.position, msg.effort = names, position, effort
     since = dict(g.counts)
-    logged0 = g.log_calls('servo')
+    logged0, refused0 = g.log_calls('servo'), g.servo.refused_count
     g.servo._on_demand(msg)
     used = g.servo.latest_demand is not None and g.servo.latest_demand[2] == \
         msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9 and len(position) == len(names)
     assert used or g.log_calls('servo') > logged0
+    assert used or g.servo.refused_count == refused0 + 1
     _tally('/joint_demand -> pneubot_servo', used)
     _cycles(g, model, 2)
     _outputs_ok(g, model, since)
@@ -310,10 +312,11 @@ def test_ft_sensor_wrench(graph, model, values, frame, stamp):
     (w.wrench.force.x, w.wrench.force.y, w.wrench.force.z,
      w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z) = values
     since = dict(g.counts)
-    logged0 = g.log_calls('admittance')
+    logged0, refused0 = g.log_calls('admittance'), g.adm.refused_count
     g.adm._on_wrench(w)
     used = g.counts.get('joint_demand', 0) > since.get('joint_demand', 0) or g.adm.pending_wrench is w
     assert used or g.log_calls('admittance') > logged0
+    assert used or g.adm.refused_count == refused0 + 1
     _tally('/ft_sensor/wrench -> pneubot_admittance', used)
     _outputs_ok(g, model, since)
     _cycles(g, model, 2)
@@ -331,10 +334,11 @@ def test_therapy_reference(graph, model, values, frame, stamp):
     p.header.frame_id = frame
     p.point.x, p.point.y, p.point.z = values
     since = dict(g.counts)
-    logged0 = g.log_calls('admittance')
+    logged0, refused0 = g.log_calls('admittance'), g.adm.refused_count
     g.adm._on_reference(p)
     used = g.adm.reference is not None and tuple(g.adm.reference) == (p.point.x, p.point.y)
     assert used or g.log_calls('admittance') > logged0
+    assert used or g.adm.refused_count == refused0 + 1
     _tally('/therapy/reference -> pneubot_admittance', used)
     _cycles(g, model, 2)
     _outputs_ok(g, model, since)

@@ -94,6 +94,7 @@ class AdmittanceNode(Node):
         self.q = None                    # latest measured joint angles, rad
         self.q_stamp_ns = None
         self.pending_wrench = None       # a wrench waiting for the joint states of its sample
+        self.refused_count = 0           # input messages refused since start (AdmittanceState.refused_count)
         self.reference = None            # task (x, y), m
         self.anchor_pending = True       # re-anchor the reference at the measured end-point
         self.reference_arrival = None    # ROS time of the last therapy/reference
@@ -127,14 +128,17 @@ class AdmittanceNode(Node):
             idx = [msg.name.index(j) for j in JOINT_NAMES]
             q = np.array([msg.position[i] for i in idx], dtype=float)
         except (ValueError, IndexError):
+            self.refused_count += 1
             self.get_logger().warning(f'joint_states: names {list(msg.name)} with {len(msg.position)} '
                                       f'positions; need {list(JOINT_NAMES)}', throttle_duration_sec=2.0)
             return
         if not np.all(np.isfinite(q)):
+            self.refused_count += 1
             self.get_logger().warning(f'joint_states: refused non-finite angles {q.tolist()} rad',
                                       throttle_duration_sec=2.0)
             return
         if np.any(q < self.model.lower - ANGLE_MARGIN_RAD) or np.any(q > self.model.upper + ANGLE_MARGIN_RAD):
+            self.refused_count += 1
             self.get_logger().warning(f'joint_states: refused angles {q.tolist()} rad, beyond the joint limits '
                                       f'by more than {ANGLE_MARGIN_RAD} rad (a sensor fault)',
                                       throttle_duration_sec=2.0)
@@ -147,11 +151,13 @@ class AdmittanceNode(Node):
 
     def _on_wrench(self, msg):
         if msg.header.frame_id not in SENSOR_FRAMES:
+            self.refused_count += 1
             self.get_logger().warning(f'ft_sensor/wrench in frame {msg.header.frame_id!r} refused: '
                                       'expected ft_sensor', throttle_duration_sec=2.0)
             return
         f = msg.wrench.force
         if not all(math.isfinite(v) and abs(v) <= MAX_FORCE_N for v in (f.x, f.y, f.z)):
+            self.refused_count += 1
             self.get_logger().warning(f'ft_sensor/wrench ({f.x}, {f.y}, {f.z}) N refused: each axis finite '
                                       f'and within +-{MAX_FORCE_N:g} N', throttle_duration_sec=2.0)
             return
@@ -169,6 +175,7 @@ class AdmittanceNode(Node):
     def _on_reference(self, msg):
         xy = (float(msg.point.x), float(msg.point.y))
         if msg.header.frame_id not in TASK_FRAMES or not all(math.isfinite(v) for v in xy):
+            self.refused_count += 1
             self.get_logger().warning(f'therapy/reference ({xy[0]}, {xy[1]}) m in frame '
                                       f'{msg.header.frame_id!r} refused: finite, frame task',
                                       throttle_duration_sec=2.0)
@@ -200,6 +207,7 @@ class AdmittanceNode(Node):
             offset = np.array(self.filter.update(force[0], force[1]))
             tau = self.mapping.external_torques(q, force)
         except ForceInputError as err:
+            self.refused_count += 1
             self.get_logger().warning(f'ft_sensor/wrench sample refused: {err}', throttle_duration_sec=2.0)
             return
         measured = o_task.actInv(o_ft).translation[:2].copy()
@@ -234,6 +242,7 @@ class AdmittanceNode(Node):
     def _publish_state(self, stamp, offset, result, measured, force, force_base):
         s = AdmittanceState()
         s.header.stamp = stamp
+        s.refused_count = self.refused_count
         s.header.frame_id = 'task'
         s.reference.x, s.reference.y = (float(v) for v in self.reference)
         s.offset.x, s.offset.y = (float(v) for v in offset)

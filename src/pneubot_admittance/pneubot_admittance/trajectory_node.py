@@ -72,6 +72,7 @@ class TrajectoryNode(Node):
         self.path = path
         self.player = self._new_player()
         self.endpoint = None          # measured end-point (task x, y), m
+        self.refused_count = 0        # joint_states refused since start (in the log line)
         self.safety_state = None
         self.last_t = None
 
@@ -105,14 +106,18 @@ class TrajectoryNode(Node):
         try:
             q = np.array([msg.position[msg.name.index(j)] for j in JOINT_NAMES], dtype=float)
         except (ValueError, IndexError):
+            self.refused_count += 1
             self.get_logger().warning(f'joint_states: names {list(msg.name)} with {len(msg.position)} '
-                                      f'positions; need {list(JOINT_NAMES)}', throttle_duration_sec=2.0)
+                                      f'positions; need {list(JOINT_NAMES)} ({self.refused_count} refused '
+                                      'since start)', throttle_duration_sec=2.0)
             return
         margin = 0.5   # rad: an angle this far beyond a joint limit (or not finite) is a sensor fault
         if not np.all(np.isfinite(q)) or np.any(q < self.model.lower - margin) or \
                 np.any(q > self.model.upper + margin):
+            self.refused_count += 1
             self.get_logger().warning(f'joint_states: refused angles {q.tolist()} rad (not finite, or beyond '
-                                      f'the joint limits by more than {margin} rad)', throttle_duration_sec=2.0)
+                                      f'the joint limits by more than {margin} rad; {self.refused_count} '
+                                      'refused since start)', throttle_duration_sec=2.0)
             return
         self.endpoint = self.model.fk(q)
         if self.event_driven:

@@ -68,7 +68,7 @@ class ServoNode(Node):
         try:
             self.servo = Servo(self._config(), self.model)
         except (ControlConfigError, ValueError) as exc:
-            raise ControlConfigError(f'pneubot_servo: {exc}') from exc
+            raise ControlConfigError(str(exc)) from exc   # run_node prints it as 'pneubot_servo: ...'
         self.add_on_set_parameters_callback(self._on_set)
         self.add_post_set_parameters_callback(self._post_set)
 
@@ -89,6 +89,7 @@ class ServoNode(Node):
         self.last_stamp_s = None    # stamp of the newest joint states used, s
         self.hold_q = None
         self.warned = {}
+        self.refused_count = 0   # input messages refused since start (ServoState.refused_count)
         self.get_logger().info(f'pneubot_servo: {self.servo.cfg.controller} at {1 / self.dt:.0f} Hz, '
                                f'linearise {self.servo.cfg.linearise}, feed-forward {self.servo.cfg.feedforward}')
 
@@ -137,6 +138,11 @@ class ServoNode(Node):
         self.get_logger().info(f'servo reconfigured bumplessly: {names}')
 
     # ------------------------------------------------------------------ inputs
+    def _refuse(self, key, text):
+        """Count a refused input message and log why (throttled per kind)."""
+        self.refused_count += 1
+        self._warn(key, f'{text} ({self.refused_count} refused since start)')
+
     def _warn(self, key, text):
         now = self.get_clock().now().nanoseconds * 1e-9
         if now - self.warned.get(key, -1e9) > 2.0:
@@ -157,7 +163,7 @@ class ServoNode(Node):
     def _on_demand(self, msg):
         q_d = self._ordered(msg, 'position')
         if q_d is None:
-            self._warn('demand', f'refused joint_demand: need finite positions for {", ".join(JOINT_NAMES)}')
+            self._refuse('demand', f'refused joint_demand: need finite positions for {", ".join(JOINT_NAMES)}')
             return
         tau = self._ordered(msg, 'effort') if len(msg.effort) else np.zeros(3)
         if tau is None:
@@ -168,11 +174,11 @@ class ServoNode(Node):
         # replace it, its age latching a stop), not ahead of the newest joint state (it would stay
         # "newest" and be followed until real demands catch up with its stamp).
         if self.latest_demand is not None and entry[2] < self.latest_demand[2]:
-            self._warn('demand_old', f'refused joint_demand stamped {entry[2]:.6f} s: older than the newest '
+            self._refuse('demand_old', f'refused joint_demand stamped {entry[2]:.6f} s: older than the newest '
                                      f'one, {self.latest_demand[2]:.6f} s')
             return
         if self.last_stamp_s is not None and entry[2] > self.last_stamp_s + DEMAND_AHEAD_S:
-            self._warn('demand_future', f'refused joint_demand stamped {entry[2]:.6f} s: '
+            self._refuse('demand_future', f'refused joint_demand stamped {entry[2]:.6f} s: '
                                         f'{entry[2] - self.last_stamp_s:.3f} s after the newest joint state')
             return
         self.latest_demand = entry
@@ -188,7 +194,7 @@ class ServoNode(Node):
     def _on_joints(self, msg):
         q = self._ordered(msg, 'position')
         if q is None:
-            self._warn('joints', f'refused joint_states: need finite positions for {", ".join(JOINT_NAMES)}')
+            self._refuse('joints', f'refused joint_states: need finite positions for {", ".join(JOINT_NAMES)}')
             return
         # An angle far outside the joint's range is a sensor fault: it would wind up the velocity
         # estimate and the controller state (to Inf and NaN) and drive the valves on garbage.
@@ -196,7 +202,7 @@ class ServoNode(Node):
         outside = np.nonzero((q < lo) | (q > hi))[0]
         if outside.size:
             i = int(outside[0])
-            self._warn('joints_range', f'refused joint_states: {JOINT_NAMES[i]} = {q[i]:.6g} rad, outside '
+            self._refuse('joints_range', f'refused joint_states: {JOINT_NAMES[i]} = {q[i]:.6g} rad, outside '
                                        f'[{lo[i]:.3f}, {hi[i]:.3f}] rad (joint limits +- {ANGLE_MARGIN_RAD} rad)')
             return
         self.last_q = q
@@ -279,6 +285,7 @@ class ServoNode(Node):
         st.demand_age = [float(age)] * 3
         st.demand_clamped = [bool(c) for c in step.demand_clamped]
         st.linearise_clamped = [bool(c) for c in step.linearise_clamped]
+        st.refused_count = self.refused_count
         self.pub_state.publish(st)
 
 

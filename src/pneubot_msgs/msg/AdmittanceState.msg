@@ -14,3 +14,4 @@ bool reference_stale                 # true when no therapy reference arrived fo
 bool wrench_stale                    # true when the wrench stopped (nothing new is published)
 bool tared                           # true once a tare has been taken
 string note                          # human-readable status
+uint32 refused_count                 # joint_states, ft_sensor/wrench and therapy/reference messages refused since start (each also logged, throttled)

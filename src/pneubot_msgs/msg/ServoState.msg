@@ -15,3 +15,4 @@ float64[] output          # V, U_act after saturation (what the valve command ca
 float64[] demand_age      # s, age of the joint demand used
 bool[] demand_clamped     # true where the demand was clamped to the joint limits
 bool[] linearise_clamped  # true where the linearising element hit its guard
+uint32 refused_count                 # joint_states and joint_demand messages refused since start (each also logged, throttled)
