@@ -151,13 +151,14 @@ def write_session(out, types, model, skip=(), split_s=2.5):
             header=m.header(s), controller=0, name=['joint1', 'joint2', 'joint3'], demand=f64(q[k]),
             measured=f64(q[k]), error=f64([0.0] * 3), velocity_estimate=f64([0.0] * 3), feedback=f64(volts),
             feedforward=f64([0.0] * 3), output_unsaturated=f64(volts), output=f64([min(v, 0.8) for v in volts]),
-            demand_age=f64([0.0] * 3), demand_clamped=b([False] * 3), linearise_clamped=b([False] * 3)))
+            demand_age=f64([0.0] * 3), demand_clamped=b([False] * 3), linearise_clamped=b([False] * 3),
+            refused_count=0))
         add('/admittance/state', s, m.T['pneubot_msgs/msg/AdmittanceState'](
             header=m.header(s, 'task'), reference=m.point(REF), offset=m.point(offset[k]),
             commanded=m.point(REF + offset[k]), measured=m.point(actual[k] + MEASURED_BIAS),
             force_task=m.vec(force[k]), force_base=m.vec(force[k]), stiffness=f64([50.0, stiff_y]),
             damping=f64([50.0, 50.0]), mass=f64([0.0, 0.0]), workspace_limited=False, reference_stale=False,
-            wrench_stale=False, tared=True, note=''))
+            wrench_stale=False, tared=True, note='', refused_count=0))
         add('/therapy/reference', s, m.T['geometry_msgs/msg/PointStamped'](header=m.header(s, 'task'),
                                                                           point=m.point(REF)))
         if k == 50:
