@@ -807,7 +807,8 @@ def exp_impedance(bench):
     """
     exp = Experiment(5, 'Section 6: impedance tests 1-5 (Figs. 11-15)')
     reps = 1 if bench.quick else 3
-    servo_cfg = bench.servo_config(controller='pole_placement', pole_re=PAPER['poles'][0], pole_im=PAPER['poles'][1])
+    servo_cfg = bench.servo_config(controller='pole_placement', pole_re=PAPER['poles'][0], pole_im=PAPER['poles'][1],
+                                   demand_filter_hz=PAPER['demand_filter_hz'], demand_filter_order=1)
     results = {}
     traces = {}
     sim_s = wall_s = 0.0
@@ -820,7 +821,8 @@ def exp_impedance(bench):
                 wall_s += r['wall_s']
                 if crosstalk and moving:
                     traces[test] = tr
-    exp.data = {'repetitions': reps, 'servo': 'pole placement 0.3±0.05i, H 6 Hz, feed-forward',
+    exp.data = {'repetitions': reps, 'servo': 'pole placement 0.3±0.05i, first-order H at 6 Hz (the paper\'s), '
+                                            'feed-forward',
                 'batch_rtf': sim_s / wall_s,
                 'results': {f'test{t} crosstalk {"on" if x else "off"} {"moving" if m else "held"}': v
                             for (t, x, m), v in results.items()}}
@@ -1010,6 +1012,19 @@ class LiveGraph:
         return out
 
 
+def _identify_at(bench, joint, rate_hz, model):
+    """``joint``'s ARX model (the orders of ``model``) identified on the sim at ``rate_hz``.
+
+    The PRBS as for config/servo.yaml: joint3 white at 0.02 V, the others held three samples
+    at 0.04 V.
+    """
+    from pneubot_control.experiments import identify_joint
+    hold, amp = (1, 0.02) if joint == 'joint3' else (3, 0.04)
+    return identify_joint(joint, amplitude_v=amp, duration_s=20.0, seed=bench.seed, na=len(model.a),
+                          nb=len(model.b), delay=int(model.delay), min_hold=hold,
+                          plant_overrides={'control_rate_hz': float(rate_hz)}).model
+
+
 def _graph_params_file(bench, rate_hz):
     """A params file (and a sim config) for ``rate_hz`` != 100: every node's rate, the 250 Hz models."""
     if abs(rate_hz - 100.0) < 1e-9:
@@ -1030,13 +1045,21 @@ def _graph_params_file(bench, rate_hz):
     pp = p['pole_placement']
     models = {}
     for j in bench.model.joint_names:
-        m = resample_model(ArxModel(np.array(pp[j]['a'], float), np.array(pp[j]['b'], float), int(pp[j]['delay']),
-                                    dt_s=float(pp['sample_time'])), dt)
-        models[j] = {'a': [float(v) for v in m.a], 'b': [float(v) for v in m.b], 'delay': int(m.delay)}
+        model = ArxModel(np.array(pp[j]['a'], float), np.array(pp[j]['b'], float), int(pp[j]['delay']),
+                         dt_s=float(pp['sample_time']))
+        try:
+            m, how = resample_model(model, dt), 'converted'
+        except ValueError as err:
+            # A B polynomial with a root on the negative real axis (the hold's half sample on
+            # joint1's model) has no continuous equivalent to convert: identify at this rate.
+            m, how = _identify_at(bench, j, rate_hz, model), f'identified at {rate_hz:g} Hz ({err})'
+        models[j] = {'a': [float(v) for v in m.a], 'b': [float(v) for v in m.b], 'delay': int(m.delay),
+                     'how': how}
+    models_params = {j: {k: v for k, v in mdl.items() if k != 'how'} for j, mdl in models.items()}
     params = {
         'pneubot_sim': {'ros__parameters': {'sim_config_file': sim_path}},
         'pneubot_servo': {'ros__parameters': {'rate_hz': float(rate_hz),
-                                              'pole_placement': {'sample_time': dt, **models}}},
+                                              'pole_placement': {'sample_time': dt, **models_params}}},
         'pneubot_admittance': {'ros__parameters': {'rate_hz': float(rate_hz)}},
         'pneubot_trajectory': {'ros__parameters': {'rate_hz': float(rate_hz)}},
     }
@@ -1260,7 +1283,9 @@ def exp_timing(bench):
         'arrived more than one period after its sample.')
     exp.notes.append('At 250 Hz the sim runs a temporary copy of config/sim.yaml with control_rate_hz 250, and the '
                      'servo the pole-placement models of config/servo.yaml converted to 0.004 s by '
-                     'pneubot_control.sysid.resample_model (pole_placement.sample_time 0.004).')
+                     'pneubot_control.sysid.resample_model (pole_placement.sample_time 0.004), or, where a model '
+                     'has no continuous equivalent (a B root on the negative real axis), identified on the sim '
+                     'at 250 Hz (data: models_250hz, "how").')
     exp.notes.append('Timings were taken on a 2-core machine shared with other engineers\' test runs: they are '
                      'noisy. The "all nodes in one process on one executor" variant of the issue is not run: the '
                      'runner (scripts/run_graph.py) has no such mode.')
