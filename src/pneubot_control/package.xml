@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>pneubot_control</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>Joint servo of pneubot: linearising element, PID with ISTE tuning, least-squares identification, RST pole placement with demand filter, feed-forward force.</description>
   <maintainer email="team@pneubot.org">pneubot team</maintainer>
   <license>Apache-2.0</license>

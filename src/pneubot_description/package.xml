@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>pneubot_description</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>The pneubot robot model: URDF, kinematics, Jacobian, gravity torque, cylinder linkage and torque per volt (pinocchio, ROS-free); and node_support, the glue the node packages share (its only ROS-side module).</description>
   <maintainer email="team@pneubot.org">pneubot team</maintainer>
   <license>Apache-2.0</license>

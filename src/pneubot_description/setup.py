@@ -24,7 +24,7 @@ for sub in ('impedance', 'trajectories'):
 
 setup(
     name=package_name,
-    version='0.1.0',
+    version='0.2.0',
     packages=[package_name],
     data_files=data_files,
     install_requires=['setuptools'],

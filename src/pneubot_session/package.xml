@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>pneubot_session</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>Therapy sessions of pneubot: rosbag2 recorder, session report with plots, replay and command-line tools.</description>
   <maintainer email="team@pneubot.org">pneubot team</maintainer>
   <license>Apache-2.0</license>
