@@ -1,8 +1,6 @@
 """Two tiny nodes for the runner-script test: `ping` publishes a counter, `pong` echoes it back."""
 import sys
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Int64
 
@@ -30,13 +28,5 @@ class Pong(Node):
 def main(argv=None):
     argv = sys.argv if argv is None else argv
     role = argv[1] if len(argv) > 1 and not argv[1].startswith('-') else 'ping'
-    rclpy.init(args=argv)
-    node = Ping() if role == 'ping' else Pong()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    from pneubot_description.node_support import run_node
+    return run_node(Ping if role == 'ping' else Pong, args=argv, name=f'test_{role}', config_errors=())
