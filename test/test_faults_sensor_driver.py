@@ -350,7 +350,9 @@ def test_the_wrench_stops_when_the_force_sensor_goes_silent(dropout, gap_s):
                   f'{not stops}')
             assert not stops, [m.reason for _, m in stops]
             assert rig.state() == SafetyStatus.OK
-            assert spacing >= 2 * PERIOD - 0.005            # the silence shows as a missing sample
+            # Whether a 20 ms silence costs a published sample depends on where it falls between
+            # the driver's 10 ms cycles (13.4-26.1 ms apart seen); it resumes within the gap's end.
+            assert spacing <= gap_s + 2 * PERIOD + SLACK
             assert repeats == 0
             assert all(v == pair_counts(U_CMD) for _, v in writes)
             assert w_spacing <= 3 * PERIOD + SLACK
