@@ -107,10 +107,12 @@ def test_kill_9_of_the_servo_ramps_the_modbus_outputs_to_the_float_value(launche
         seg = u_w[before[-1]:i_safe + 1]
         t_seg = t_w[before[-1]:i_safe + 1]
         steps = np.abs(np.diff(seg, axis=0))
-        # |u_latch - u_safe| dt / stop_time per write, dt the write spacing (at most 2 periods: a
-        # write delayed by this machine moves the ramp by its delay), plus two counts.
-        bounds = np.abs(u_latch - u_float)[None, :] * (np.minimum(np.diff(t_seg), 2 * PERIOD) + JITTER_S)[:, None] \
-            / STOP_TIME + 2 * quantum
+        # |u_latch - u_safe| dt / stop_time per write, plus two counts. dt is the write spacing
+        # clipped to [1, 2] periods: the driver computes one ramp value per 10 ms cycle, and the
+        # arrival stamps here add this machine's delivery jitter (after a late write the next can
+        # arrive a few ms later, carrying a full cycle's change).
+        bounds = np.abs(u_latch - u_float)[None, :] * (np.clip(np.diff(t_seg), PERIOD, 2 * PERIOD)
+                                                      + JITTER_S)[:, None] / STOP_TIME + 2 * quantum
         changing = np.nonzero(np.any(steps > 2 * quantum, axis=1))[0]
         t_ramp0 = t_seg[changing[0]] if changing.size else t_seg[-1]     # the last write before the ramp
         print(f'Modbus driver, kill -9 of the servo: {reason!r} arrived {(t_status - t_kill) * 1e3:.0f} ms after '
