@@ -347,6 +347,39 @@ def _trigger_deactivate(rig):
     return t0, t0
 
 
+def test_a_command_answering_an_old_sample_or_stamped_ahead_is_refused_and_not_written(rig_factory):
+    """The safety module's stamp check, in the driver: a valve command stamped 200 ms ago
+    (older than timeouts.command, 50 ms) or 200 ms ahead is refused and counted, and never
+    reaches the module; the commands stamped now keep flowing (no stop)."""
+    from rclpy.time import Time
+    from pneubot_msgs.msg import ValveCommand, ValveState
+    rig = rig_factory()
+    rig.join()
+    rig.reset_ok()
+    rig.spin(0.2)
+    bad_u = [0.0, -0.09, 0.09]
+    t0 = time.monotonic()
+    before = rig.watcher.wait_for_message(ValveState, 'valve_state', 2.0).refused_count
+    n_bad = 0
+    for k in range(40):
+        msg = ValveCommand(name=NAMES, voltage=bad_u, demand_age=[0.01] * 3)
+        offset_ns = (-1 if k % 2 == 0 else 1) * 200_000_000
+        msg.header.stamp = Time(nanoseconds=rig.node.get_clock().now().nanoseconds + offset_ns).to_msg()
+        rig._cmd_pub.publish(msg)
+        n_bad += 1
+        rig.spin(0.01)
+    rig.spin(0.2)
+    after = rig.watcher.wait_for_message(ValveState, 'valve_state', 2.0).refused_count
+    written = [w.values for w in rig.writes(t0)]
+    bad = pair_counts(bad_u)
+    print(f'{n_bad} commands stamped 200 ms old or ahead: refused_count +{after - before}; '
+          f'{len(written)} writes since, any with their voltages: {any(tuple(v) == tuple(bad) for v in written)}; '
+          f'state {rig.state()}')
+    assert after - before == n_bad
+    assert written and not any(tuple(v) == tuple(bad) for v in written)
+    assert rig.state() == 1                               # the good commands kept it OK
+
+
 def test_stale_nan_and_deactivate_start_the_controlled_stop(rig_factory):
     """Each trigger starts a linear ramp within one period, reaching the float state in
     the stop time: a line through the module's register writes, extended to the command

@@ -241,12 +241,16 @@ class DriverCore:
 
     # -- commands and services --------------------------------------------------
     def on_command(self, now_s: float, stamp_s: float, names: Sequence[str],
-                   u: Sequence[float], demand_age_s: Sequence[float]):
+                   u: Sequence[float], demand_age_s: Sequence[float],
+                   stamp_now_s: Optional[float] = None):
         """A ``/valve_command``; returns the supervisor's verdict.
 
         One voltage per name and one demand age per name (or none: age 0)
         are required; a command of another shape is refused and counted
-        here, before the supervisor (as in ``pneubot_sim``).
+        here, before the supervisor (as in ``pneubot_sim``). ``stamp_now_s``:
+        now on the clock of the stamps (ROS time), for the supervisor's check
+        that the stamp is neither older than ``timeouts.command`` nor in the
+        future; None skips it.
         """
         n = len(names)
         if len(u) != n or len(demand_age_s) not in (0, n):
@@ -258,7 +262,8 @@ class DriverCore:
         age = max(ages) if ages else 0.0
         if any(math.isnan(a) for a in ages):
             age = math.nan
-        verdict = self.supervisor.on_command(now_s, stamp_s, list(u), age, list(names))
+        verdict = self.supervisor.on_command(now_s, stamp_s, list(u), age, list(names),
+                                             stamp_now_s=stamp_now_s)
         if verdict.accepted:
             index = {n: i for i, n in enumerate(names)}
             self._commanded = np.array([float(u[index[j]]) for j in self.config.joints])

@@ -411,8 +411,11 @@ class DriverNode(LifecycleNode):
             self._ignored_commands += 1
             return
         stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        # The stamp is the sample's (this node's clock, see _stamp): a command answering a sample
+        # older than timeouts.command, or stamped ahead of now, is refused by the safety module.
         verdict = self._core.on_command(time.monotonic(), stamp, list(msg.name),
-                                        list(msg.voltage), list(msg.demand_age))
+                                        list(msg.voltage), list(msg.demand_age),
+                                        stamp_now_s=self.get_clock().now().nanoseconds * 1e-9)
         if not verdict.accepted:
             self.get_logger().warn(f'valve command refused: {verdict.reason}',
                                    throttle_duration_sec=1.0)
