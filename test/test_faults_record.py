@@ -128,8 +128,17 @@ def test_a_two_minute_lockstep_session_is_recorded_in_full(launcher, ros_context
     assert all(g == (0, 0) for g in late_gaps.values()), (late_gaps, where)
     assert spans['/joint_states'][1] >= sim_end - 0.05                # recorded to the end
     assert n_js >= SESSION_S / DT                                     # every sample of the 2 minutes
+    # Recorded from the moment the recorder said it had matched every publisher, or from the
+    # publisher's first message after it: in lockstep the admittance can start publishing its
+    # /joint_demand (and /admittance/state) a few hundred ms later (docs/faults.md, start-up gap).
+    # This test's own subscription says when that first message was.
+    first = {t: min((x for x in v if x / 1e9 >= g.t_recorded), default=None) for t, v in seen.items()}
+    start = {t: max(g.t_recorded, first[t] / 1e9 if first.get(t) else g.t_recorded) for t in seen}
+    start['/ft_sensor/wrench'] = start['/joint_states']           # published with each sample
+    start['/servo/state'] = start['/valve_command']               # published with each command
+    start['/admittance/state'] = max(start['/joint_demand'], g.t_recorded)
     for topic in PER_SAMPLE:
-        assert spans[topic][0] <= g.t_recorded + 0.05, (topic, spans[topic], g.t_recorded)
+        assert spans[topic][0] <= start[topic] + 0.05, (topic, spans[topic], start[topic], g.t_recorded)
 
 
 def test_kill_9_of_the_recorder_leaves_readable_splits_and_a_recoverable_last(launcher, ros_context, tmp_path):
