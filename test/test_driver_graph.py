@@ -52,27 +52,21 @@ class Rig:
 
     def __init__(self, launcher, context, model, tmp_path, rdt=None, watchdog=False,
                  **params):
-        from pneubot_driver.testing import IoModuleEmulator
+        from pneubot_driver.testing import IoModuleEmulator, StandInProcess
         from pneubot_session.graph import GraphWatcher
         self.model = model
-        # The driver at normal scheduling here: the module and the force sensor it talks to are
-        # emulated by threads of this test process, which a SCHED_FIFO driver outruns (the
-        # emulator then answers late, and the driver rightly calls the link lost: in the 2 s
-        # force-sensor silence a reconnect wrote the safe outputs mid-stop; 0 of 2 runs clean
-        # at SCHED_FIFO, 2 of 2 at normal). The real-time path is tested against the sim
-        # (test_runtime.py, test_load.py, test_faults_kill.py).
-        launcher.env['PNEUBOT_RT'] = '0'
+        # The module is served from a process of its own at a real-time priority above the
+        # driver's, as hardware answers whatever this busy test process does (served from a
+        # thread of it, it answered late under load and the driver rightly called the link lost).
         wd = (40, 0.001, list(range(50, 56)), list(range(6))) if watchdog else None
-        self.emu = IoModuleEmulator(watchdog=wd).start()
+        self.emu = StandInProcess(IoModuleEmulator, watchdog=wd)
         q = model.ik(model.home_xy)
         pot_v = 5.0 + q / 0.593                 # driver.yaml: theta = 0.593 (v - 5)
         self.emu.set_input_counts(0, counts(list(pot_v) + [0.1, -0.05, 0.025]))
         self.pot_v = np.array(counts(pot_v)) / COUNTS_PER_V
         self.q = 0.593 * (self.pot_v - 5.0)
-        # The emulator answers from a thread of this (busy) test process: on a loaded
-        # machine a response can take longer than the rig's 20 ms, which the driver
-        # rightly treats as a lost link. The tests allow it 50 ms (and the sensor
-        # timeout, which bounds it, 60 ms); what they measure does not depend on it.
+        # The tests allow a response 50 ms (and the sensor timeout, which bounds it, 60 ms):
+        # what they measure does not depend on it.
         tree = {'autostart': True,
                 'modbus': {'host': '127.0.0.1', 'port': self.emu.port, 'timeout': 0.05},
                 'timeouts': {'sensor': 0.06},
@@ -138,7 +132,7 @@ class Rig:
     def close(self):
         self.watcher.close()
         self.launcher.stop_all(grace_s=2.0)
-        self.emu.stop()
+        self.emu.close()
 
     def join(self):
         """The driver is in the graph and its autostart configure has run."""
@@ -238,14 +232,14 @@ def rig_factory(launcher, ros_context, model, tmp_path):
 
 def test_readings_are_scaled_and_a_command_writes_its_two_valve_registers(rig_factory):
     from geometry_msgs.msg import WrenchStamped
-    from pneubot_driver.testing import RdtResponder
+    from pneubot_driver.testing import RdtResponder, StandInProcess
     from pneubot_msgs.msg import ValveState
     from pneubot_session.graph import LATCHED
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
-    with RdtResponder(rate_hz=500.0) as rdt:
-        rdt.counts[:] = [4_250_000, -1_500_000, 600_000, 1200, -300, 50]
+    with StandInProcess(RdtResponder, rate_hz=500.0) as rdt:
+        rdt.set_counts([4_250_000, -1_500_000, 600_000, 1200, -300, 50])
         rig = rig_factory(rdt=rdt, **{'loop.stats_period': 0.5})
         rig.join()
         desc = rig.watcher.wait_for_message(String, 'robot_description', 10.0, qos=LATCHED)

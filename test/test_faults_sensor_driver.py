@@ -37,17 +37,18 @@ of 20 ms, 200 ms and 2 s:
 The specified 30 ms is used as it is, not the rig's 50 ms request and 60 ms sensor timeouts
 (test_driver_graph.py): the 20 ms stall then leaves the emulator 10 ms to answer.
 
-The emulator and the RDT responder run in threads of this process, which also spins the
-ROS executor: on this shared 2-core machine a response or a record can be late by itself.
+The emulator and the RDT responder each run in a process of their own at a real-time
+priority above the driver's (pneubot_driver.testing.StandInProcess), as hardware answers
+whatever the computer does; the valve commands come from this process, which also spins the
+ROS executor, so on this shared 2-core machine a command can still be late by itself.
 An attempt spoilt that way (the emulator answered a request later than the gap plus 5 ms,
 the responder's 20 ms silence lasted more than 5 ms longer, a stop for a reason the
 dropout does not cause, such as "no valve command" when this process's command timer ran
 late, or a stop before the dropout) is repeated, at most five times, and says so.  Times
-are this process's monotonic clock, on which the emulator stamps every register write as
+are the machine's monotonic clock (one for every process), on which the emulator stamps every register write as
 it applies it (no write is held by a stall: asserted); the driver's ROS stamps are mapped
 onto it through the wall clock.
 """
-import asyncio
 import re
 import threading
 import time
@@ -55,8 +56,7 @@ import time
 import numpy as np
 import pytest
 
-from pneubot_driver import testing
-from pneubot_driver.testing import IoModuleEmulator, RdtResponder
+from pneubot_driver.testing import RdtResponder, StandInProcess
 from pneubot_msgs.msg import SafetyStatus
 
 from faults_helpers import stamp_s
@@ -69,35 +69,6 @@ WATCHDOG_S = 0.1             # the module's output watchdog (Rig(watchdog=True))
 SLACK = 0.05                 # DDS delivery and this machine's scheduling
 ATTEMPTS = 5
 LOAD_REASONS = ('no valve command', 'late cycles')
-
-
-class StallingModule(IoModuleEmulator):
-    """The emulated module, able to stop answering for a while.
-
-    After :meth:`stop_answering` (gap), the first input-register read that arrives starts
-    the stall ``(t0, t0 + gap)``: every request arriving in it is held and answered at its
-    end (``held``: arrival, function code, time answered).
-    """
-
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
-        self._gap = None
-        self.stall = None
-        self.held = []
-
-    def stop_answering(self, gap_s):
-        self.stall, self.held, self._gap = None, [], float(gap_s)
-
-    async def _action(self, func_code, start_address, address, count, registers, set_values):
-        now = time.monotonic()
-        if self._gap is not None and self.stall is None and func_code == 4:
-            self.stall = (now, now + self._gap)
-            self._gap = None
-        stall = self.stall
-        if stall is not None and stall[0] <= now < stall[1]:
-            await asyncio.sleep(stall[1] - now)
-            self.held.append((now, func_code, time.monotonic()))
-        return await super()._action(func_code, start_address, address, count, registers, set_values)
 
 
 def _near(counts, ref, tol=1):
@@ -115,15 +86,12 @@ def model():
 class Dropout:
     """The rig, the data topics as received (arrival, stamp on this clock) and the dropouts."""
 
-    def __init__(self, launcher, context, model, tmp_path, monkeypatch, rdt):
+    def __init__(self, launcher, context, model, tmp_path, rdt):
         from geometry_msgs.msg import WrenchStamped
         from sensor_msgs.msg import JointState
-        with monkeypatch.context() as m:      # the rig's emulator is the stalling one
-            m.setattr(testing, 'IoModuleEmulator', StallingModule)
-            self.rig = Rig(launcher, context, model, tmp_path, rdt=rdt, watchdog=True,
-                           **{'timeouts.sensor': SENSOR_TIMEOUT_S, 'modbus.timeout': MODBUS_TIMEOUT_S})
+        self.rig = Rig(launcher, context, model, tmp_path, rdt=rdt, watchdog=True,
+                       **{'timeouts.sensor': SENSOR_TIMEOUT_S, 'modbus.timeout': MODBUS_TIMEOUT_S})
         self.emu, self.rdt = self.rig.emu, rdt
-        assert isinstance(self.emu, StallingModule)
         self.wrench, self.joints = [], []
         # ROS (wall) time -> this process's monotonic clock
         self.offset = time.time() - time.monotonic()
@@ -194,11 +162,11 @@ def _largest_spacing(stamps, t_from, t_to):
 
 
 @pytest.fixture
-def dropout(launcher, ros_context, model, tmp_path, monkeypatch):
+def dropout(launcher, ros_context, model, tmp_path):
     made = []
 
     def make(rdt):
-        d = Dropout(launcher, ros_context, model, tmp_path, monkeypatch, rdt)
+        d = Dropout(launcher, ros_context, model, tmp_path, rdt)
         made.append(d)
         d.rig.join()
         return d
@@ -210,7 +178,7 @@ def dropout(launcher, ros_context, model, tmp_path, monkeypatch):
 
 @pytest.mark.parametrize('gap_s', GAPS)
 def test_joint_readings_stop_when_the_module_does_not_answer(dropout, gap_s):
-    with RdtResponder(rate_hz=500.0) as rdt:
+    with StandInProcess(RdtResponder, rate_hz=500.0) as rdt:
         d = dropout(rdt)
         rig, emu = d.rig, d.emu
         for attempt in range(ATTEMPTS):
@@ -307,8 +275,8 @@ def test_joint_readings_stop_when_the_module_does_not_answer(dropout, gap_s):
 
 @pytest.mark.parametrize('gap_s', GAPS)
 def test_the_wrench_stops_when_the_force_sensor_goes_silent(dropout, gap_s):
-    with RdtResponder(rate_hz=500.0) as rdt:
-        rdt.counts[:] = [2_000_000, -1_000_000, 500_000, 100, -50, 20]    # (2, -1, 0.5) N
+    with StandInProcess(RdtResponder, rate_hz=500.0) as rdt:
+        rdt.set_counts([2_000_000, -1_000_000, 500_000, 100, -50, 20])    # (2, -1, 0.5) N
         d = dropout(rdt)
         rig = d.rig
         u_reg, f_reg = pair_counts(U_CMD)[2], rig.float_counts()[2]     # joint2's extend valve
@@ -364,7 +332,9 @@ def test_the_wrench_stops_when_the_force_sensor_goes_silent(dropout, gap_s):
         t_start, t_end, dev, t_reach = _ramp(rig, t0, 2, u_reg, f_reg)
         float_v = rig.float_counts()
         after = [(t, v) for t, v in writes if t >= t_reach]
-        during = [s for a, s in wrench if t0 + PERIOD + SLACK < a < t1]
+        # Published during the silence: stamped in it (the stamp is the driver's time of reading;
+        # an arrival time would add this busy process's own delays).
+        during = [(a, s) for a, s in wrench if t0 + PERIOD + SLACK < s < t1]
         lost = [line for line in d.log() if f'rdt 127.0.0.1:{rdt.port}: no record for' in line]
         reconnected = [line for line in d.log() if 'reconnected after' in line and 'rdt' in line]
         print(f'{gap_s * 1e3:.0f} ms force-sensor silence: latched {(t_latch - t0) * 1e3:.0f} ms after the '
@@ -392,7 +362,8 @@ def test_the_wrench_stops_when_the_force_sensor_goes_silent(dropout, gap_s):
         assert after[-1][0] >= t1 + 0.5                  # held past the silence (latched)
         assert not any(v == pair_counts(U_CMD) for t, v in writes if t > t_start + PERIOD)
         # No stale force published: nothing during the silence, no sample sent twice.
-        assert not during, f'{len(during)} /ft_sensor/wrench messages during the silence'
+        assert not during, (f'{len(during)} /ft_sensor/wrench messages stamped in the silence '
+                            f'(arrival, stamp - t0 in s): {[(a - t0, s - t0) for a, s in during]}')
         assert repeats == 0, f'{repeats} /ft_sensor/wrench messages repeated the sample before'
         assert lost                                      # rdt.timeout = 100 ms < the silence
         assert rig.state() == SafetyStatus.PROTECTIVE_STOP and rig.status[-1].reason == msg.reason

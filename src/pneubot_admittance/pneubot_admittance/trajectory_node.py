@@ -9,10 +9,12 @@ measured end-point and the trajectory waits for the next start.
 
 Stamps: the node clock at each tick (wall time; with use_sim_time the sim's
 /clock). In realtime the ticks come from a steady-clock timer at the rate, and
-the node reads ``admittance/state`` (the start point: the reference the
-admittance holds, and the measured end-point) only while a start may come:
-nothing at the control rate while it plays. With use_sim_time it publishes
-one reference per ``joint_states`` sample, stamped like it.
+the node handles nothing else at the control rate: the start point (the
+reference the admittance holds, and the measured end-point) is the newest
+``admittance/state``, taken when a start comes from a one-deep subscription of
+a hidden helper node that no executor spins (DDS keeps the newest sample; no
+Python runs per message). With use_sim_time it publishes one reference per
+``joint_states`` sample, stamped like it.
 """
 import os
 import sys
@@ -20,9 +22,11 @@ from functools import partial
 
 import numpy as np
 from geometry_msgs.msg import PointStamped
+import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -31,11 +35,12 @@ from pneubot_admittance.mapping import TaskMapping
 from pneubot_admittance.trajectory import Trajectory, TrajectoryPlayer, load_trajectory
 from pneubot_description.errors import ModelConfigError
 from pneubot_description.model import JOINT_NAMES, RobotModel
-from pneubot_description.node_support import (CONTROL_DEPTH, create_draining_subscription, drain, latched_qos,
-                                              parameter_descriptor, run_node, sample_depth, stamp_from_ns,
-                                              stamp_to_ns)
+from pneubot_description.node_support import (CONTROL_DEPTH, drain, latched_qos, parameter_descriptor, run_node,
+                                              sample_depth, stamp_from_ns, stamp_to_ns, stamp_to_seconds)
 from pneubot_description.paths import resource_path
 from pneubot_msgs.msg import AdmittanceState, SafetyStatus
+
+FRESH_S = 0.5      # s: an admittance/state older than this (by its stamp) is no start point
 
 STATE_NAMES = {SafetyStatus.NOT_STARTED: 'NOT_STARTED', SafetyStatus.OK: 'OK',
                SafetyStatus.PROTECTIVE_STOP: 'PROTECTIVE_STOP'}
@@ -83,11 +88,16 @@ class TrajectoryNode(Node):
         self.msg = PointStamped()
         self.msg.header.frame_id = 'task'
         self.create_subscription(SafetyStatus, 'safety/status', self._on_safety_status, latched_qos())
-        # The start point comes from admittance/state, read only while a start may come (idle or
-        # holding): while the trajectory plays, this node reads nothing at the control rate.
-        self.admittance_reference = None   # (xy, steady-clock s): the reference the admittance holds
-        self.admittance_measured = None    # (xy, steady-clock s): the end-point it measured
-        self.state_sub = None
+        # The start point: the newest admittance/state, taken when a start comes. Its subscription
+        # belongs to a hidden node of this process that no executor spins, so no message is
+        # handled at the control rate (best effort, one deep: DDS keeps the newest, whatever
+        # the publisher's reliability). The name's leading underscore hides it from node lists.
+        self.reader = rclpy.create_node('_pneubot_trajectory_state_reader', context=self.context,
+                                        start_parameter_services=False, enable_rosout=False)
+        self.state_sub = self.reader.create_subscription(
+            AdmittanceState, 'admittance/state', lambda _msg: None,
+            QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+        self.admittance_state = None       # the newest AdmittanceState taken
         self.create_service(Trigger, 'therapy/start', self._srv_start)
         self.create_service(Trigger, 'therapy/stop', self._srv_stop)
         # With sim time (lockstep) one reference per sample, stamped like it: a timer on a
@@ -99,7 +109,6 @@ class TrajectoryNode(Node):
         else:
             # A steady-clock timer: see node_support.STEADY_TIMERS.
             self.create_timer(self.dt, self._tick, clock=self._steady)
-        self._watch_admittance(True)
         self.get_logger().info(
             f'pneubot_trajectory: {path} ({len(traj.segments)} segments x {traj.repetitions}, '
             f'{traj.duration_s:.1f} s) at {gp("rate_hz"):g} Hz; idle until therapy/start')
@@ -134,35 +143,38 @@ class TrajectoryNode(Node):
         if self.event_driven:
             self._publish_at(stamp_to_ns(msg.header.stamp))
 
-    def _watch_admittance(self, on):
-        """Subscribe to admittance/state while a start may come; drop it while playing."""
-        if on and self.state_sub is None:
-            self.state_sub = create_draining_subscription(self, AdmittanceState, 'admittance/state',
-                                                          self._on_admittance_state, CONTROL_DEPTH)
-        elif not on and self.state_sub is not None:
-            self.destroy_subscription(self.state_sub)
-            self.state_sub = None
+    def destroy_node(self):
+        self.reader.destroy_node()
+        super().destroy_node()
 
-    def _on_admittance_state(self, msg):
-        t = self._steady.now().nanoseconds * 1e-9
-        self.admittance_reference = ((msg.reference.x, msg.reference.y), t)
-        self.admittance_measured = (np.array([msg.measured.x, msg.measured.y]), t)
+    def _take_admittance_state(self):
+        """The newest admittance/state that came (kept from an earlier take if none since)."""
+        def keep(msg):
+            self.admittance_state = msg
+        drain(self.state_sub, keep)
 
-    def _fresh(self, entry):
-        return entry is not None and self._steady.now().nanoseconds * 1e-9 - entry[1] < 0.5
+    def _fresh_state(self):
+        """The newest admittance/state if its stamp is at most FRESH_S old on this node's clock."""
+        msg = self.admittance_state
+        if msg is None:
+            return None
+        age = self._now_s() - stamp_to_seconds(msg.header.stamp)
+        return msg if -FRESH_S < age < FRESH_S else None
 
     def _start_point(self):
         """Where the approach starts: the reference the admittance node holds (so a patient who
         pushes at the start does not make the demand step by the impedance offset), else the
         measured end-point."""
-        if self._fresh(self.admittance_reference):
-            return self.admittance_reference[0]
+        msg = self._fresh_state()
+        if msg is not None:
+            return (msg.reference.x, msg.reference.y)
         return self._endpoint()
 
     def _endpoint(self):
         """The measured end-point: the admittance's (fresh), else this node's own from joint_states."""
-        if self._fresh(self.admittance_measured):
-            return self.admittance_measured[0]
+        msg = self._fresh_state()
+        if msg is not None:
+            return np.array([msg.measured.x, msg.measured.y])
         return self.endpoint
 
     def _on_safety_status(self, msg):
@@ -170,7 +182,6 @@ class TrajectoryNode(Node):
         self.safety_state = msg.state
         if was_ok and msg.state != SafetyStatus.OK and self.player.phase != 'idle':
             self.player = self._new_player()
-            self._watch_admittance(True)
             self.get_logger().warning(f'safety {STATE_NAMES.get(msg.state, msg.state)} ({msg.reason}): '
                                       'trajectory idle until the next therapy/start')
 
@@ -183,9 +194,7 @@ class TrajectoryNode(Node):
         if self.player.phase == 'idle' or (self.last_t is not None and t <= self.last_t):
             return                      # idle, or the (sim) clock went back: publish nothing
         self.last_t = t
-        xy, _, phase = self.player.sample(t)
-        if phase in ('holding', 'done'):
-            self._watch_admittance(True)        # a new start may come
+        xy, _, _phase = self.player.sample(t)
         if xy is None:
             return
         msg = self.msg
@@ -195,8 +204,7 @@ class TrajectoryNode(Node):
 
     # ------------------------------------------------------------------ services
     def _srv_start(self, _req, res):
-        if self.state_sub is not None:
-            drain(self.state_sub, self._on_admittance_state)     # the newest state that came
+        self._take_admittance_state()
         res.success = False
         if self._endpoint() is None:
             res.message = ('not started: the current end-point is unknown (no admittance/state in the last '
@@ -217,7 +225,6 @@ class TrajectoryNode(Node):
                 else:
                     a = self.player.anchor_xy
                     self.last_t = t
-                    self._watch_admittance(False)
                     res.success = True
                     res.message = (f'started: {self.player.approach_duration_s:.2f} s approach from '
                                    f'({start_xy[0]:.3f}, {start_xy[1]:.3f}) m to ({a[0]:.3f}, '

@@ -196,7 +196,7 @@ class DriverNode(LifecycleNode):
                                              self._on_command, CONTROL_DEPTH)
         # A steady-clock timer: see node_support.STEADY_TIMERS.
         self._timer = self.create_timer(cfg.period_s, self._on_timer, clock=steady_clock())
-        self._next_stats_s = time.monotonic() + cfg.stats_period_s
+        self._next_stats_s = None     # set at the first cycle: each report covers a whole window
         force = (f'rdt {cfg.rdt.host}:{cfg.rdt.port}' if cfg.force_source == 'rdt'
                  else f'analog channels {cfg.force.channels}')
         self.get_logger().info(
@@ -309,7 +309,9 @@ class DriverNode(LifecycleNode):
         if self._active:
             self._publish_data(result)
         now = time.monotonic()
-        if now >= self._next_stats_s:
+        if self._next_stats_s is None:
+            self._next_stats_s = now + core.config.stats_period_s
+        elif now >= self._next_stats_s:
             self._next_stats_s = now + core.config.stats_period_s
             self._report_stats(core)
 

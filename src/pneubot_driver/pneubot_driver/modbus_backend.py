@@ -316,10 +316,15 @@ class ModbusBackend(AnalogBackend):
             raise self._fail(f'did not answer ({exc.strerror or exc})') from None
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         client.socket = sock
-        # From here on every request waits at most the request timeout.
-        client.comm_params.timeout_connect = cfg.timeout_s
         self._client = client
-        self._read_registers()   # the module answers Modbus, not only TCP
+        # The module answers Modbus, not only TCP: the first exchange may take the whole open
+        # budget (a session's first request is the slow one, on a module as on its stand-in);
+        # from then on every request waits at most the request timeout.
+        client.comm_params.timeout_connect = timeout_s
+        try:
+            self._read_registers()
+        finally:
+            client.comm_params.timeout_connect = cfg.timeout_s
         self.health.connected = True
         self.health.reason = ''
 

@@ -18,6 +18,15 @@ against a mock of its own code:
 
 Both run in a thread of their own and must be stopped (they are context
 managers).  No ROS here.
+
+A real module or sensor answers in its own time, whatever the computer that
+tests it is doing.  A thread of a busy test process answers only when that
+process's interpreter lets it (one GIL, shared with the test's executors), so
+the graph tests serve them from a process of their own, at a real-time
+priority above the control processes where the OS allows it:
+:class:`StandInProcess` (``StandInProcess(IoModuleEmulator, watchdog=...)``)
+forwards attribute reads, writes and method calls to the stand-in in its
+process.
 """
 
 from __future__ import annotations
@@ -26,14 +35,22 @@ import asyncio
 import logging
 import socket
 import struct
+import subprocess
+import sys
 import threading
 import time
+from multiprocessing.connection import Connection
 from dataclasses import dataclass
 from typing import Optional, Sequence
 
 import numpy as np
 
-__all__ = ['free_port', 'RegisterWrite', 'IoModuleEmulator', 'RdtResponder']
+__all__ = ['free_port', 'RegisterWrite', 'IoModuleEmulator', 'RdtResponder', 'StandInProcess',
+           'HARDWARE_PRIORITY']
+
+# SCHED_FIFO priority of a stand-in's process: above the control processes (50), as hardware
+# answers whatever the computer does.
+HARDWARE_PRIORITY = 60
 
 
 def free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -90,6 +107,9 @@ class IoModuleEmulator:
         self._server = None
         self._thread: Optional[threading.Thread] = None
         self._internal = False
+        self._gap: Optional[float] = None
+        self.stall: Optional[tuple] = None
+        self.held: list = []
         logging.getLogger('pymodbus').setLevel(logging.CRITICAL)
 
     # -- life cycle -----------------------------------------------------------------
@@ -164,6 +184,35 @@ class IoModuleEmulator:
                 out.append((w.t_s, w.values[address - w.address]))
         return out
 
+    def warm_up(self, timeout_s: float = 2.0) -> None:
+        """Serve one read of each block to a client of our own, then forget it.
+
+        A fresh process runs the server's request path for the first time on the first
+        request, slowly (tens of ms: first imports and allocations); a driver's first read
+        at configure would then time out on a stand-in where a real module answers at once.
+        """
+        from pymodbus.client import ModbusTcpClient
+        client = ModbusTcpClient(self.host, port=self.port, timeout=timeout_s)
+        try:
+            if client.connect():
+                client.read_input_registers(0, count=self._n_in)
+                client.read_holding_registers(0, count=self._n_hold)
+        finally:
+            client.close()
+        with self._lock:
+            self.requests = 0
+            self.last_request_s = None
+
+    def stop_answering(self, gap_s: float) -> None:
+        """A module that stops answering for ``gap_s`` (a bus stall, a busy module).
+
+        The first input-register read that arrives afterwards starts the stall
+        ``stall = (t0, t0 + gap_s)``: every request arriving in it is held and answered at its
+        end (``held``: arrival, function code, time answered, each as time.monotonic()).
+        """
+        with self._lock:
+            self.stall, self.held, self._gap = None, [], float(gap_s)
+
     # -- server ---------------------------------------------------------------------
     def _serve(self, ready: threading.Event, failure: list) -> None:
         loop = asyncio.new_event_loop()
@@ -214,6 +263,15 @@ class IoModuleEmulator:
                       count: int, registers: list, set_values) -> None:
         """Called by the server for every request, with the live block."""
         now = time.monotonic()
+        with self._lock:
+            if self._gap is not None and self.stall is None and func_code == 4:
+                self.stall = (now, now + self._gap)
+                self._gap = None
+            stall = self.stall
+        if stall is not None and stall[0] <= now < stall[1]:
+            await asyncio.sleep(stall[1] - now)
+            with self._lock:
+                self.held.append((now, func_code, time.monotonic()))
         with self._lock:
             self.requests += 1
             self.last_request_s = now
@@ -290,6 +348,13 @@ class RdtResponder:
         self._thread: Optional[threading.Thread] = None
         self._stop = threading.Event()
 
+    def set_counts(self, counts: Sequence[int]) -> None:
+        """(Fx, Fy, Fz, Tx, Ty, Tz) in counts, sent from the next record on."""
+        values = np.asarray(counts, dtype=np.int64)
+        if values.shape != (6,):
+            raise ValueError(f'counts = {counts!r}: six integers (Fx, Fy, Fz, Tx, Ty, Tz) expected')
+        self.counts = values
+
     def start(self) -> 'RdtResponder':
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind((self.host, self.port))
@@ -355,3 +420,144 @@ class RdtResponder:
                 if next_t < now:
                     next_t = now + self.period_s
             self._stop.wait(min(0.001, max(0.0, next_t - time.monotonic())))
+
+
+class StandInProcess:
+    """A stand-in (:class:`IoModuleEmulator`, :class:`RdtResponder`) in a process of its own.
+
+    ``StandInProcess(IoModuleEmulator, watchdog=wd)`` builds ``IoModuleEmulator(watchdog=wd)``
+    in a new process (a fresh interpreter), and this object then stands for it: attribute reads and writes
+    and method calls go to it through a pipe (``emu.holding(0, 6)``, ``rdt.silent = True``;
+    in-place changes of a returned value, such as ``rdt.counts[:] = ...``, do not travel: use
+    the stand-in's setters).  :meth:`start` and :meth:`stop` are the stand-in's own (serve, stop
+    serving: the registers stay); :meth:`close` ends the process, and so does leaving a
+    ``with`` block.  The process runs at SCHED_FIFO ``priority`` where the OS allows it.
+    Times the stand-ins record are ``time.monotonic()``, one clock for every process.
+    """
+
+    def __init__(self, cls, *args, priority: Optional[int] = HARDWARE_PRIORITY, **kwargs) -> None:
+        # A fresh interpreter (not fork: the test process has DDS threads), on a socket pair.
+        ours, theirs = socket.socketpair()
+        code = 'from pneubot_driver.testing import _serve_stand_in; _serve_stand_in(%d)' % theirs.fileno()
+        process = subprocess.Popen([sys.executable, '-c', code], pass_fds=(theirs.fileno(),))
+        theirs.close()
+        conn = Connection(ours.detach())
+        self.__dict__.update(_cls=cls, _conn=conn, _lock=threading.Lock(), _closed=False,
+                             _process=process)
+        try:
+            conn.send((cls, args, kwargs, priority))
+            if not conn.poll(20.0):
+                raise RuntimeError('its process did not come up within 20 s')
+            status, value = conn.recv()
+        except (EOFError, OSError, RuntimeError) as exc:
+            self.close()
+            raise RuntimeError(f'{cls.__name__} stand-in: {exc or "its process ended"} '
+                               f'(exit code {process.poll()})') from None
+        if status != 'ok':
+            self.close()
+            raise RuntimeError(f'{cls.__name__} stand-in could not be built: {value}')
+
+    def _ask(self, op: str, name: str, payload=None):
+        with self._lock:
+            if self._closed:
+                raise RuntimeError(f'{self._cls.__name__} stand-in: its process was closed')
+            self._conn.send((op, name, payload))
+            if not self._conn.poll(20.0):
+                raise RuntimeError(f'{self._cls.__name__} stand-in: no answer to {op} {name} '
+                                   'within 20 s')
+            status, value = self._conn.recv()
+        if status == 'error':
+            raise value
+        return value
+
+    def __getattr__(self, name: str):
+        if name.startswith('__'):
+            raise AttributeError(name)
+        value = self._ask('get', name)
+        if value is _Method:
+            return lambda *a, **kw: self._ask('call', name, (a, kw))
+        return value
+
+    def __setattr__(self, name: str, value) -> None:
+        self._ask('set', name, value)
+
+    def start(self, *args, **kwargs) -> 'StandInProcess':
+        """Serve again after :meth:`stop` (same port, same registers)."""
+        self._ask('call', 'start', (args, kwargs))
+        return self
+
+    def stop(self, *args, **kwargs) -> None:
+        """Stop serving; the process and the stand-in's state stay."""
+        self._ask('call', 'stop', (args, kwargs))
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Stop the stand-in and end its process (idempotent)."""
+        if self._closed:
+            return
+        with self._lock:
+            self.__dict__['_closed'] = True
+            try:
+                self._conn.send(('close', '', None))
+            except (OSError, ValueError):
+                pass
+            try:
+                self._process.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self._process.kill()
+                self._process.wait(timeout_s)
+            self._conn.close()
+
+    def __enter__(self) -> 'StandInProcess':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class _Method:
+    """Marker: the attribute asked for is a method (called through the pipe)."""
+
+
+def _serve_stand_in(fd: int) -> None:
+    """The stand-in's process: build and start it, then answer the pipe until told to close."""
+    conn = Connection(fd)
+    cls, args, kwargs, priority = conn.recv()
+    if priority:
+        from pneubot_description.realtime import make_realtime
+        make_realtime(priority, lock_memory=False)     # threads started below inherit it
+    try:
+        obj = cls(*args, **kwargs)
+        obj.start()
+        if hasattr(obj, 'warm_up'):
+            obj.warm_up()
+    except Exception as exc:  # noqa: BLE001 - reported to the parent
+        conn.send(('error', repr(exc)))
+        return
+    conn.send(('ok', None))
+    try:
+        while True:
+            try:
+                op, name, payload = conn.recv()
+            except (EOFError, OSError):
+                break
+            if op == 'close':
+                break
+            try:
+                if op == 'get':
+                    value = getattr(obj, name)
+                    value = _Method if callable(value) else value
+                elif op == 'set':
+                    setattr(obj, name, payload)
+                    value = None
+                else:
+                    a, kw = payload
+                    value = getattr(obj, name)(*a, **kw)
+                    value = None if value is obj else value
+                conn.send(('ok', value))
+            except Exception as exc:  # noqa: BLE001 - raised again in the parent
+                try:
+                    conn.send(('error', exc))
+                except Exception:  # noqa: BLE001 - an exception that does not pickle
+                    conn.send(('error', RuntimeError(repr(exc))))
+    finally:
+        obj.stop()

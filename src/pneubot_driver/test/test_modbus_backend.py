@@ -172,3 +172,18 @@ def test_bad_register_maps_are_refused_naming_the_field(kw, field):
     assert str(err.value).startswith(field), str(err.value)
     if 'overlaps' in str(err.value):
         assert 'register' in str(err.value)
+
+
+def test_the_first_exchange_may_take_the_open_budget_later_ones_the_request_timeout(module):
+    # A session's first request is the slow one: it gets open()'s budget, not modbus.timeout.
+    module.stop_answering(0.1)
+    t0 = time.monotonic()
+    b = backend_for(module, timeout_s=0.02)       # backend_for opens with a 1 s budget
+    try:
+        assert time.monotonic() - t0 >= 0.09
+        assert b.health.connected
+        module.stop_answering(0.1)
+        with pytest.raises(BackendError, match='reading input registers'):
+            b.read()
+    finally:
+        b.close()

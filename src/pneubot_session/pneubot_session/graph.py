@@ -36,8 +36,10 @@ class GraphWatcher:
             self.executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
 
     def node_names(self):
-        """Names of the nodes in this watcher's namespace."""
-        return {n for n, ns in self.node.get_node_names_and_namespaces() if ns == self.namespace}
+        """Names of the nodes in this watcher's namespace; hidden ones (a leading ``_``, as
+        ``ros2 node list`` hides them) left out."""
+        return {n for n, ns in self.node.get_node_names_and_namespaces()
+                if ns == self.namespace and not n.startswith('_')}
 
     def wait_for_nodes(self, names, timeout_s, alive=None):
         """Wait until every node in ``names`` is in the graph; returns the missing set ('' if none).
