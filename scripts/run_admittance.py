@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Run pneubot_admittance. Arguments pass through: --ros-args --params-file config/impedance/test2.yaml -p stiffness.y:=170.0"""
+"""Run pneubot_admittance. Arguments pass through, e.g.
+--ros-args --params-file config/impedance/test2.yaml -p stiffness.y:=170.0"""
 import os
 import sys
 

@@ -1,5 +1,8 @@
 #!/usr/bin/env python3
-"""Run the whole test suite: colcon test for every package, then the graph tests in test/.
+"""Run the whole test suite: the linter, colcon test for every package, then the graph tests in test/.
+
+The linter is ruff (ruff.toml at the top: pycodestyle and pyflakes, 120 columns) over src/,
+scripts/ and test/; a finding fails the run, after the tests have run.
 
 The graph tests are not part of a colcon package; pytest writes their JUnit XML
 under build/ so that the closing `colcon test-result --verbose` counts every
@@ -74,6 +77,7 @@ def rerun_failed(xml_path):
 
 
 def main(argv):
+    rc_lint = run([sys.executable, '-m', 'ruff', 'check', 'src', 'scripts', 'test'])
     rc = run(['colcon', 'test', '--event-handlers', 'console_cohesion+',
               '--pytest-args', '-q', '-p', 'no:cacheprovider'])
     graph_dir = os.path.join(ROOT, 'test')
@@ -91,7 +95,7 @@ def main(argv):
             for node, message in flaky:
                 print(f'pneubot test: FLAKY (failed, then passed alone): {node}: {message}', flush=True)
     rc_result = run(['colcon', 'test-result', '--verbose'])
-    failed = [name for name, code in (('colcon test', rc), ('graph tests', rc_graph),
+    failed = [name for name, code in (('ruff check', rc_lint), ('colcon test', rc), ('graph tests', rc_graph),
                                       ('colcon test-result', rc_result)) if code != 0]
     if failed:
         print('pneubot test: FAILED (' + ', '.join(failed) + ')', file=sys.stderr)

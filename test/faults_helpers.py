@@ -24,7 +24,8 @@ from pneubot_session.graph import LATCHED, GraphWatcher
 from pneubot_session.launcher import runner_command
 
 __all__ = ['DT', 'STOP_TIME', 'NODES', 'FaultGraph', 'stamp_s', 'stamp_key', 'pid_alive',
-           'ramp_report', 'set_parameters', 'InProcessGraph', 'LogTap', 'FakePublisher', 'params_file', 'inprocess_rclpy']
+           'ramp_report', 'set_parameters', 'InProcessGraph', 'LogTap', 'FakePublisher', 'params_file',
+           'inprocess_rclpy']
 
 DT = 0.01            # s, control period (config/sim.yaml)
 STOP_TIME = 0.1      # s, limits.stop_time (config/safety.yaml)

@@ -226,7 +226,7 @@ def damaged(draw):
 @SETTINGS
 @given(damaged())
 def test_recover_a_damaged_split(tmp_path_factory, killed_splits, data):
-    from pneubot_session.recover import RecoverError, main, recover
+    from pneubot_session.recover import main
     storage, how, seed, n_flips = data
     name, good = killed_splits[storage]
     rng = np.random.default_rng(seed)

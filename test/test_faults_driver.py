@@ -52,7 +52,8 @@ def test_kill_9_of_the_servo_ramps_the_modbus_outputs_to_the_float_value(launche
         commands = []
         last_cmd = []
         rig.node.create_subscription(ValveCommand, 'valve_command',
-                                     lambda m: (commands.append(time.monotonic()), last_cmd.append(list(m.voltage))), 50)
+                                     lambda m: (commands.append(time.monotonic()),
+                                                last_cmd.append(list(m.voltage))), 50)
         launcher.start('servo', runner_command('run_servo.py', '--ros-args', '-p', 'controller:=pid'))
         launcher.start('admittance', runner_command('run_admittance.py', '--ros-args', '-p', 'stiffness.x:=500.0',
                                                     '-p', 'stiffness.y:=500.0', '-p', 'damping.x:=250.0',

@@ -107,7 +107,8 @@ def _restart_and_reset(g, name):
     jump = float(np.abs(np.diff(qd, axis=0)).max())
     valve = [v for v in g.valve if t_reset - 0.1 <= stamp_s(v.header.stamp) <= t_reset + 1.0]
     du = np.abs(np.diff(np.array([v.applied for v in valve]), axis=0)).max(axis=0)
-    print(f'{name} restarted: output flowing {t0 - t_restart:.1f} s after the restart, still latched 1 s later, largest joint speed {creep:.4f} rad/s (float '
+    print(f'{name} restarted: output flowing {t0 - t_restart:.1f} s after the restart, still latched 1 s later, '
+          f'largest joint speed {creep:.4f} rad/s (float '
           f'state); after /safety/reset: largest joint speed {peak:.4f} rad/s, largest per-sample '
           f'velocity change {jump:.4f} rad/s, largest per-sample applied change '
           f'{np.round(du * 1e3, 2)} mV')

@@ -7,7 +7,8 @@ than 1.5 periods after the previous one (the sim's criterion); the sim logs it (
 to the float value.
 
 - CPU hog: one busy-loop child process per core (bounded to 4 s, killed by PID at the end),
-  the graph at normal scheduling (at its real-time priority the sim is not late against them), the sim put at the lowest CPU priority (nice 19, for the process and its scheduling
+  the graph at normal scheduling (at its real-time priority the sim is not late against them),
+  the sim put at the lowest CPU priority (nice 19, for the process and its scheduling
   autogroup: the launcher starts each child in a session of its own, and with sched_autogroup
   the CPU is shared between sessions first) just before they start.  At normal priority the
   sim's cycles stay on time against two hogs (measured: one late sample in 4 s).  At nice 19

@@ -11,7 +11,8 @@ the sim's parameter service; for that long the sim publishes no /joint_states,
   than 30 ms (40 ms after the last sample on time); nothing moves on stale data: no valve
   command is accepted during the gap (none comes: the servo runs on /joint_states), the
   applied voltages ramp to the float value of the last measured pose (gravity balance; no
-  damping term, the velocity being unknown) and stay there, and the arm stays where it was.  The state stays latched after the sensors return, until
+  damping term, the velocity being unknown) and stay there, and the arm stays where it was.
+  The state stays latched after the sensors return, until
   /safety/reset.
 
 A late cycle on a loaded machine makes the newest sample look older than it is: a 20 ms

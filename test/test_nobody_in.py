@@ -176,7 +176,8 @@ def test_a_node_in_another_network_namespace_cannot_get_in(launcher, namespaces)
     opened = _run_case(launcher, namespaces, {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET',
                                               'FASTRTPS_DEFAULT_PROFILES_FILE': None})
     graph_topics = {'/joint_states', '/valve_state', '/joint_demand', '/admittance/state', '/safety/status'}
-    print(f'graph with the project\'s DDS profile: the intruder saw {sorted(set(shut["topics"]) & graph_topics)} of the graph\'s '
+    print(f'graph with the project\'s DDS profile: the intruder saw '
+          f'{sorted(set(shut["topics"]) & graph_topics)} of the graph\'s '
           f'topics, {shut["joint_states"]} /joint_states, set_parameters: {shut["set"]} ({shut["reason"]}), '
           f'stiffness.y afterwards {shut["stiffness.y after"]}')
     print(f'graph SUBNET, no profile (control): the intruder saw {sorted(set(opened["topics"]) & graph_topics)}, '

@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='pneubot team',
     maintainer_email='team@pneubot.org',
-    description='Joint servo of pneubot: linearising element, PID with ISTE tuning, least-squares identification, RST pole placement with demand filter, feed-forward force.',
+    description=('Joint servo of pneubot: linearising element, PID with ISTE tuning, least-squares '
+                 'identification, RST pole placement with demand filter, feed-forward force.'),
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={

@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='pneubot team',
     maintainer_email='team@pneubot.org',
-    description='Hardware driver of pneubot (Modbus/TCP analog I/O, ATI Net F/T RDT) and the safety module shared with the simulator.',
+    description=('Hardware driver of pneubot (Modbus/TCP analog I/O, ATI Net F/T RDT) and the safety module '
+                 'shared with the simulator.'),
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={

@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='pneubot team',
     maintainer_email='team@pneubot.org',
-    description='Therapy sessions of pneubot: rosbag2 recorder, session report with plots, replay and command-line tools.',
+    description=('Therapy sessions of pneubot: rosbag2 recorder, session report with plots, replay and '
+                 'command-line tools.'),
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={

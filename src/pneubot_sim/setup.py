@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='pneubot team',
     maintainer_email='team@pneubot.org',
-    description='Simulated pneubot and patient: pinocchio rigid-body plant, pneumatic cylinders and valves, sensors; same topics as the driver.',
+    description=('Simulated pneubot and patient: pinocchio rigid-body plant, pneumatic cylinders and valves, '
+                 'sensors; same topics as the driver.'),
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={

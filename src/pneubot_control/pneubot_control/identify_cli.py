@@ -51,8 +51,8 @@ def main(argv=None):
         res = identify_joint(args.joint, args.amplitude, args.duration, args.seed, args.na, args.nb, args.delay,
                              min_hold=args.hold)
         m = res.model
-    print(f'A(z^-1) = 1 ' + ' '.join(f'{c:+.4f} z^-{i + 1}' for i, c in enumerate(m.a)))
-    print(f'B(z^-1) = ' + ' '.join(f'{c:+.4f} z^-{i}' for i, c in enumerate(m.b)) + f'   delay {m.delay} samples')
+    print('A(z^-1) = 1 ' + ' '.join(f'{c:+.4f} z^-{i + 1}' for i, c in enumerate(m.a)))
+    print('B(z^-1) = ' + ' '.join(f'{c:+.4f} z^-{i}' for i, c in enumerate(m.b)) + f'   delay {m.delay} samples')
     print(f'normalised prediction error {m.npe:.4f}')
     if args.joint == 'joint3' and args.na == 2 and args.nb == 1 and args.delay == 2:
         print(f'paper Eq. (1): a1 {PAPER["a"][0]}, a2 {PAPER["a"][1]}, b {PAPER["b"][0]}; '

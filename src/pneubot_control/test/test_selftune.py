@@ -175,7 +175,8 @@ def test_excitation_that_stops_leaves_the_adapted_design_in_force(design):
     assert ctl.estimator.excitation < 1e-3
     assert ctl.design is adapted and ctl.redesigns == redesigns + fading
     np.testing.assert_array_equal(ctl.estimator.theta, theta)
-    assert np.trace(ctl.estimator.P) <= SelfTuneConfig().max_trace
+    # held at its cap: the scaling P *= cap / trace P lands within rounding of it (4e-12 over seen)
+    assert np.trace(ctl.estimator.P) <= SelfTuneConfig().max_trace * (1 + 1e-12)
 
 
 @pytest.mark.parametrize('theta, reason', [

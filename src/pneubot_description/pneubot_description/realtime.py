@@ -32,7 +32,8 @@ import ctypes.util
 import os
 from dataclasses import dataclass
 
-__all__ = ['CONTROL_PRIORITY', 'RECORDER_PRIORITY', 'RealtimeStatus', 'make_realtime', 'thread_policies', 'HOW_TO_ALLOW']
+__all__ = ['CONTROL_PRIORITY', 'RECORDER_PRIORITY', 'RealtimeStatus', 'make_realtime', 'thread_policies',
+           'HOW_TO_ALLOW']
 
 # SCHED_FIFO priority of the control processes (1-99; ros2_control's controller manager uses 50).
 # One priority for all three: a cycle is short, and FIFO threads of equal priority run until they

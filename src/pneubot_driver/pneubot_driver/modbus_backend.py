@@ -45,7 +45,7 @@ from typing import Sequence
 
 import numpy as np
 
-from pneubot_driver.backend import AnalogBackend, AnalogSample, BackendError
+from pneubot_driver.backend import AnalogBackend, AnalogSample
 from pneubot_driver.errors import DriverConfigError
 
 __all__ = ['DATA_TYPES', 'LinearScale', 'WatchdogConfig', 'ModbusConfig',

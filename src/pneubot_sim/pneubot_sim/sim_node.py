@@ -46,12 +46,18 @@ class SimNode(Node):
     def __init__(self):
         super().__init__('pneubot_sim')
         p = self.declare_parameter
-        p('clock_mode', 'realtime', _desc('realtime (wall-clock timer) or lockstep (/clock, waits for each command)', read_only=True))
-        p('sim_config_file', resource_path('config', 'sim.yaml'), _desc('plant parameters (config/sim.yaml)', read_only=True))
-        p('safety_config_file', resource_path('config', 'safety.yaml'), _desc('safety defaults (config/safety.yaml)', read_only=True))
+        p('clock_mode', 'realtime',
+          _desc('realtime (wall-clock timer) or lockstep (/clock, waits for each command)', read_only=True))
+        p('sim_config_file', resource_path('config', 'sim.yaml'),
+          _desc('plant parameters (config/sim.yaml)', read_only=True))
+        p('safety_config_file', resource_path('config', 'safety.yaml'),
+          _desc('safety defaults (config/safety.yaml)', read_only=True))
         p('seed', 0, _desc('seed of the sensor noise', 0, 2**31 - 1, read_only=True, integer=True))
-        p('lockstep_timeout_s', 1.0, _desc('s, wall-clock wait for a command in lockstep before a protective stop', 0.05, 60.0))
-        p('crosstalk_enabled', True, _desc('force-sensor cross-talk from the moment at the sensor (the paper\'s main error source)', read_only=True))
+        p('lockstep_timeout_s', 1.0,
+          _desc('s, wall-clock wait for a command in lockstep before a protective stop', 0.05, 60.0))
+        p('crosstalk_enabled', True,
+          _desc('force-sensor cross-talk from the moment at the sensor (the paper\'s main error source)',
+                read_only=True))
         p('patient.kind', 'none', _desc('scripted patient force: none, constant, circle, steps', read_only=True))
         p('patient.amplitude_n', 8.0, _desc('N, amplitude of the circular push', 0.0, 100.0, read_only=True))
         p('patient.frequency_hz', 0.5, _desc('Hz, frequency of the circular push', 0.0, 20.0, read_only=True))
@@ -66,10 +72,14 @@ class SimNode(Node):
             base = SafetyConfig.from_dict(safety_file or {})
         except (OSError, ValueError) as exc:
             raise SimConfigError(f'safety config: {exc}') from exc
-        p('timeouts.command', base.command_timeout_s, _desc('s, no valve command this long latches a stop', 0.001, 1.0, read_only=True))
-        p('timeouts.demand', base.demand_timeout_s, _desc('s, a command built on an older joint demand latches a stop', 0.001, 1.0, read_only=True))
-        p('timeouts.sensor', base.sensor_timeout_s, _desc('s, own sensors silent this long latch a stop', 0.001, 1.0, read_only=True))
-        p('timeouts.late_cycles', base.late_cycles, _desc('late cycles in a row that latch a stop', 1, 1000, read_only=True, integer=True))
+        p('timeouts.command', base.command_timeout_s,
+          _desc('s, no valve command this long latches a stop', 0.001, 1.0, read_only=True))
+        p('timeouts.demand', base.demand_timeout_s,
+          _desc('s, a command built on an older joint demand latches a stop', 0.001, 1.0, read_only=True))
+        p('timeouts.sensor', base.sensor_timeout_s,
+          _desc('s, own sensors silent this long latch a stop', 0.001, 1.0, read_only=True))
+        p('timeouts.late_cycles', base.late_cycles,
+          _desc('late cycles in a row that latch a stop', 1, 1000, read_only=True, integer=True))
         p('limits.force', base.force_limit_n, _desc('N, measured force ceiling', 1.0, 500.0, read_only=True))
         p('limits.stop_time', base.stop_time_s, _desc('s, ramp time into the safe state', 0.001, 2.0, read_only=True))
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
