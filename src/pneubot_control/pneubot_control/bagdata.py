@@ -35,6 +35,8 @@ def bag_paths(path):
 def servo_samples(path, joint):
     """(t_s, u_des_v, theta_rad) arrays of ``joint`` from /servo/state, in stamp order."""
     from rosbags.highlevel import AnyReader
+
+    from pneubot_description.node_support import stamp_to_seconds
     t, u, y = [], [], []
     try:
         with AnyReader([__import__('pathlib').Path(p) for p in bag_paths(path)]) as reader:
@@ -47,7 +49,7 @@ def servo_samples(path, joint):
                 if joint not in msg.name:
                     raise BagDataError(f'{path}: /servo/state has no joint {joint!r} (joints: {list(msg.name)})')
                 i = list(msg.name).index(joint)
-                t.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+                t.append(stamp_to_seconds(msg.header.stamp))
                 u.append(float(msg.feedback[i]) + float(msg.feedforward[i]))
                 y.append(float(msg.measured[i]))
     except BagDataError:

@@ -59,6 +59,7 @@ def demo(argv):
     import rclpy
 
     from pneubot_msgs.msg import AdmittanceState, SafetyStatus, ValveCommand
+    from pneubot_session.bags import stamp_to_seconds
     from pneubot_session.graph import LATCHED, GraphWatcher
     from pneubot_session.launcher import Launcher, ROOT, namespace_args, normalise_namespace, runner_command
     try:
@@ -110,7 +111,7 @@ def demo(argv):
         push['samples'] += 1
         if not push['on']:
             return
-        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        t = stamp_to_seconds(msg.header.stamp)
         push['t0'] = t if push['t0'] is None else push['t0']
         f = patient.scripted(t - push['t0'])
         w = WrenchStamped()
@@ -213,9 +214,11 @@ def demo(argv):
 
 
 def _session_time(first, last):
+    """Seconds from stamp ``first`` to stamp ``last`` (0 before both are known)."""
     if first is None or last is None:
         return 0.0
-    return (last.sec - first.sec) + (last.nanosec - first.nanosec) * 1e-9
+    from pneubot_session.bags import seconds_since, stamp_to_ns
+    return float(seconds_since(stamp_to_ns(last), stamp_to_ns(first)))
 
 
 def _demo_report(bag, out):

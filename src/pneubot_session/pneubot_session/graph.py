@@ -120,10 +120,12 @@ class GraphWatcher:
         the safety latch only after this (docs/design.md, "Safety").
         """
         from pneubot_msgs.msg import ValveState
+
+        from pneubot_session.bags import stamp_to_seconds
         state = {'since': None, 'last': None, 'periods': [], 'n': 0, 'why': 'no valve_state yet'}
 
         def on_valve(msg):
-            t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            t = stamp_to_seconds(msg.header.stamp)
             last = state['last']
             state['last'] = t
             periods = state['periods']

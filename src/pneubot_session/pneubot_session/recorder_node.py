@@ -20,13 +20,13 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from std_srvs.srv import Trigger
 
 from pneubot_description.node_support import create_draining_subscription, drain, run_node, steady_clock
+from pneubot_session.bags import GLOBAL_TOPICS     # recorded under a namespace too
 from pneubot_session.bagwriter import (
     STORAGES, BagWriterError, SessionWriter, TopicQos, TypeRegistry, match_offered_qos)
 from pneubot_session.sessionmeta import (
     SessionMeta, SessionMetaError, split_dirs, utc_iso, utc_stamp)
 
 _MODES = ('auto', 'sim', 'hardware')
-GLOBAL_TOPICS = ('/parameter_events', '/rosout')   # recorded under a namespace too
 
 
 def _enum_name(value):

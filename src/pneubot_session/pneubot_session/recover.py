@@ -40,8 +40,9 @@ from mcap.stream_reader import StreamReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from .bags import bag_files, split_dirs
 from .bagwriter import TopicQos
-from .sessionmeta import SESSION_FILE, SessionMeta, SessionMetaError, split_dirs, utc_iso
+from .sessionmeta import SESSION_FILE, SessionMeta, SessionMetaError, utc_iso
 
 __all__ = ['RecoverError', 'RecoveredSplit', 'recover', 'recover_split', 'needs_recovery', 'main']
 
@@ -80,11 +81,7 @@ class RecoveredSplit:
 def needs_recovery(split_dir):
     """True for a split folder with a bag file but no metadata.yaml."""
     split_dir = Path(split_dir)
-    return not (split_dir / 'metadata.yaml').is_file() and bool(_bag_files(split_dir))
-
-
-def _bag_files(split_dir):
-    return sorted(p for p in Path(split_dir).iterdir() if p.suffix in ('.mcap', '.db3') and p.is_file())
+    return not (split_dir / 'metadata.yaml').is_file() and bool(bag_files(split_dir))
 
 
 def _rihs01(name, msgdef):
@@ -221,7 +218,7 @@ def recover_split(split_dir, keep_original=True):
     split_dir = Path(split_dir)
     if not split_dir.is_dir():
         raise RecoverError(f'{split_dir} is not a folder')
-    files = _bag_files(split_dir)
+    files = bag_files(split_dir)
     if len(files) != 1:
         raise RecoverError(f'{split_dir} holds {len(files)} .mcap/.db3 files; one is expected')
     original = files[0]
@@ -249,7 +246,7 @@ def recover(path, keep_original=True):
     path = Path(path)
     if not path.is_dir():
         raise RecoverError(f'{path} is not a folder')
-    if _bag_files(path):
+    if bag_files(path):
         session_dir, todo = path.parent, ([path] if needs_recovery(path) else [])
     else:
         session_dir = path

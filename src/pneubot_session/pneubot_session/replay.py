@@ -26,6 +26,10 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from pneubot_description.node_support import stamp_from_ns
+
+from .bags import BagError, SessionReader, resolve_bag, stamp_to_ns
+
 __all__ = [
     'ReplayError',
     'REPLAY_TOPICS',
@@ -85,26 +89,19 @@ def load_samples(path, topics=REPLAY_TOPICS):
     ``path`` as for the report (a session folder, a split, or its file);
     raises ReplayError when it is not a readable bag or holds none of ``topics``.
     """
-    from rosbags.highlevel import AnyReader
-
-    from .report import ReportError, resolve_bag
     try:
         _, _, splits, _ = resolve_bag(path)
-    except ReportError as err:
+    except BagError as err:
         raise ReplayError(str(err)) from None
     samples, kinds = [], {}
     try:
-        with AnyReader(list(splits)) as reader:
-            conns = [c for c in reader.connections if c.topic in topics]
-            for c in conns:
+        with SessionReader(splits, namespace='') as reader:     # the topics as recorded
+            for topic, c in reader.connections(topics):
                 profiles = getattr(c.ext, 'offered_qos_profiles', []) or []
                 latched = any(getattr(q.durability, 'name', '') == 'TRANSIENT_LOCAL' for q in profiles)
-                kinds[c.topic] = (c.msgtype, latched or c.topic == '/safety/status')
-            for conn, log_ns, raw in reader.messages(connections=conns):
-                msg = reader.deserialize(raw, conn.msgtype)
-                st = msg.header.stamp
-                samples.append(Sample(conn.topic, int(log_ns), int(st.sec) * 1_000_000_000 + int(st.nanosec),
-                                      bytes(raw)))
+                kinds[topic] = (c.msgtype, latched or topic == '/safety/status')
+            for topic, log_ns, msg, raw in reader.messages(topics):
+                samples.append(Sample(topic, log_ns, stamp_to_ns(msg.header.stamp), bytes(raw)))
     except Exception as err:  # noqa: BLE001 - one clear line, never a traceback
         raise ReplayError(f'{path}: cannot read the bag ({str(err).strip() or type(err).__name__})') from None
     if not samples:
@@ -172,9 +169,7 @@ class Replayer:
         result.published[s.topic] = result.published.get(s.topic, 0) + 1
 
     def _publish_clock(self, stamp_ns):
-        msg = self.Clock()
-        msg.clock.sec, msg.clock.nanosec = divmod(int(stamp_ns), 1_000_000_000)
-        self.clock_pub.publish(msg)
+        self.clock_pub.publish(self.Clock(clock=stamp_from_ns(int(stamp_ns))))
 
     def wait_for_subscribers(self, timeout_s=5.0):
         """Wait until every replayed topic has a subscriber (or ``timeout_s``); returns those without."""
@@ -209,7 +204,7 @@ class Replayer:
         from pneubot_msgs.msg import ValveCommand
 
         def on_command(msg):
-            self._answered.add(int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec))
+            self._answered.add(stamp_to_ns(msg.header.stamp))
 
         if self._sub is None:
             self._sub = self.watcher.node.create_subscription(ValveCommand, 'valve_command', on_command, 50)
