@@ -1,6 +1,6 @@
 """The session report's "Movement quality" section: numbers, markdown and figure (no ROS).
 
-:func:`movement_numbers` cuts a loaded :class:`~pneubot_session.report.SessionData`
+:func:`movement_numbers` cuts a loaded :class:`~pneubot_session.report_data.SessionData`
 into movements from its therapy reference (``/therapy/reference``, else the
 reference inside ``/admittance/state``) and measures each movement of the
 actual end-point with :mod:`pneubot_session.movement`: on the samples of
@@ -22,7 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics, movement
-from . import report as _report
+from .report import markdown_cell
+from .report_numbers import (SMOOTHNESS_WINDOW_S, VELOCITY_WINDOW_S, end_point, interpolate_at, load_model,
+                             task_force, unique_times)
 
 __all__ = ['movement_numbers', 'movement_markdown', 'draw_speed_figure', 'MOVEMENT_COLUMNS']
 
@@ -48,27 +50,27 @@ def _json_number(v, digits=7):
 
 def _reference(data):
     if data.has('/therapy/reference'):
-        t, ref = _report._unique_times(data.t('/therapy/reference'), data.topics['/therapy/reference']['point'])
+        t, ref = unique_times(data.t('/therapy/reference'), data.topics['/therapy/reference']['point'])
         return t, ref, '/therapy/reference'
     if data.has('/admittance/state'):
-        t, ref = _report._unique_times(data.t('/admittance/state'), data.topics['/admittance/state']['reference'])
+        t, ref = unique_times(data.t('/admittance/state'), data.topics['/admittance/state']['reference'])
         return t, ref, 'the reference in /admittance/state (no /therapy/reference in the bag)'
     return None
 
 
 def _timeline(data, model, ref):
     """``(t, pos, force, reference, offset)`` on the samples the movements are measured at."""
-    end = _report._end_point(data, model)
+    end = end_point(data, model)
     if data.has('/admittance/state'):
         a = data.topics['/admittance/state']
         t = data.t('/admittance/state')
-        pos = _report._at(end[0], end[1], t)
-        t, pos, force, refs, off = _report._unique_times(t, pos, a['force'], a['reference'], a['offset'])
+        pos = interpolate_at(end[0], end[1], t)
+        t, pos, force, refs, off = unique_times(t, pos, a['force'], a['reference'], a['offset'])
         return t, pos, force, refs, off
-    t, pos = _report._unique_times(end[0], end[1])
-    force = _report._task_force(data, model)
-    f = _report._at(*_report._unique_times(force[0], force[1]), t) if force is not None else None
-    return t, pos, f, _report._at(ref[0], ref[1], t), None
+    t, pos = unique_times(end[0], end[1])
+    force = task_force(data, model)
+    f = interpolate_at(*unique_times(force[0], force[1]), t) if force is not None else None
+    return t, pos, f, interpolate_at(ref[0], ref[1], t), None
 
 
 def movement_numbers(data, model=None):
@@ -88,8 +90,8 @@ def movement_numbers(data, model=None):
 
 def _movement_numbers(data, model):
     if model is None:
-        model, _ = _report._model()
-    if _report._end_point(data, model) is None:
+        model, _ = load_model()
+    if end_point(data, model) is None:
         return None, 'needs the end-point (/sim/ground_truth, /admittance/state or /joint_states)'
     ref = _reference(data)
     if ref is None:
@@ -108,8 +110,8 @@ def _movement_numbers(data, model):
         return None, f'only {t.size} end-point samples'
     try:
         analysis = movement.measure_movements(t, pos, spans, force=force, reference=refs, offset=off,
-                                              velocity_window_s=_report.VELOCITY_WINDOW_S,
-                                              jerk_window_s=_report.SMOOTHNESS_WINDOW_S)
+                                              velocity_window_s=VELOCITY_WINDOW_S,
+                                              jerk_window_s=SMOOTHNESS_WINDOW_S)
     except metrics.MetricsError as err:
         return None, f'the movements could not be measured: {err}'
     if not analysis.movements:
@@ -146,7 +148,7 @@ def movement_markdown(numbers):
     lines += ['', 'Session (over its movements):', '', '| measure | value | definition |', '|---|---|---|']
     for name, value in mq['aggregate'].items():
         text = 'n/a' if value is None else f'{value:.4g}'
-        lines.append(f'| `{name}` | {text} | {_report._cell(movement.DEFINITIONS[name])} |')
+        lines.append(f'| `{name}` | {text} | {markdown_cell(movement.DEFINITIONS[name])} |')
     lines += ['', '- SPARC: spectral arc length of the speed profile (Balasubramanian et al. 2015; zero padding 4, '
               'cut-off at most 10 Hz, amplitude threshold 0.05); closer to 0 is smoother, about -1.41 for a '
               'minimum-jerk reach.',
@@ -163,13 +165,13 @@ def draw_speed_figure(data, numbers, out_dir, model, plt):
     """Draw ``speed.png``: the end-point speed, the reference speed and the movements; ``{file: what}``."""
     fig, ax = plt.subplots(figsize=(11, 4.2))
     cached = data.cache.get('movement_spans')
-    end = _report._end_point(data, model)
+    end = end_point(data, model)
     analysis, t, pos = None, None, None
     if cached is not None:
         t, pos, _, analysis = cached
     elif end is not None:
-        t, pos = _report._unique_times(end[0], end[1])
-    for label, tt, pp, window_s, style in (('end-point speed', t, pos, _report.VELOCITY_WINDOW_S,
+        t, pos = unique_times(end[0], end[1])
+    for label, tt, pp, window_s, style in (('end-point speed', t, pos, VELOCITY_WINDOW_S,
                                             {'color': 'C3', 'lw': 0.9}),
                                            ('reference speed', *(_reference(data) or (None, None, None))[:2], 0.05,
                                             {'color': '0.45', 'ls': '--', 'lw': 1.0})):

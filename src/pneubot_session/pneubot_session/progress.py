@@ -148,8 +148,8 @@ def collect(root, patient_id, progress=None, model=None, log=None):
     bar = progress_bar(len(found), f'sessions of {patient_id}', progress, unit='session', minimum=1)
     rows = []
     if found and model is None:
-        from .report import _model
-        model, _ = _model()
+        from .report_numbers import load_model
+        model, _ = load_model()
     try:
         for k, (folder, meta) in enumerate(found):
             name = _rel(folder, root)
