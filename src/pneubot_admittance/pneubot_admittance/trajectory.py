@@ -448,6 +448,11 @@ class Sequence(Segment):
 
     def timeline(self, start=(0.0, 0.0)):
         """Every played segment in order, as (t0_s, repetition, index, segment, start_offset)."""
+        return self._timeline(start)[0]
+
+    def _timeline(self, start):
+        """The timeline and its segments' start times (s), built once per start: a long programme
+        (10 000 repetitions) would otherwise cost a list of every segment on each sample."""
         start = np.asarray(start, dtype=float)
         key = tuple(start.tolist())
         if key not in self._timelines:
@@ -459,12 +464,11 @@ class Sequence(Segment):
                     offset = seg.end_offset(offset)
             if len(self._timelines) > 16:
                 self._timelines.clear()
-            self._timelines[key] = entries
+            self._timelines[key] = (entries, np.array([e[0] for e in entries]))
         return self._timelines[key]
 
     def _local(self, t, start):
-        entries = self.timeline(start)
-        starts = np.array([e[0] for e in entries])
+        entries, starts = self._timeline(start)
         p, v, a = np.zeros((t.size, 2)), np.zeros((t.size, 2)), np.zeros((t.size, 2))
         which = np.maximum(np.searchsorted(starts, t, side='right') - 1, 0)
         for k in np.unique(which):
