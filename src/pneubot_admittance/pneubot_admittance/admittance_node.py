@@ -1,28 +1,22 @@
 """pneubot_admittance: the impedance (admittance) filter between the force sensor and the servo.
 
-On each wrench sample k (docs/design.md, "One control cycle"): the sensor-frame force is
-rotated into the task frame at the measured pose, conditioned (tare, optional
-low-pass, deadband), run through x_i/F = 1/(M s^2 + C s + K) per task axis,
-added to the therapy reference, limited to the reachable workspace and turned
-into joint demands by inverse kinematics; tau_ex = J^T F goes in the effort
-field.  ``joint_demand`` and ``admittance/state`` carry the wrench's stamp.
+On each wrench sample k (docs/design.md, "One control cycle") the node turns the messages
+into numbers, calls :class:`pneubot_admittance.admittance_rule.AdmittanceRule` (the
+equations are there) and publishes ``joint_demand`` (position: the demand, effort:
+tau_ex) and ``admittance/state``, both with the wrench's stamp.
 
-K, C and M are live parameters (``ros2 param set /pneubot_admittance
-stiffness.y 170.0``): the on-set callback validates with the core's checks, the
-post-set callback applies them, keeping the filter state.
+K, C and M are live parameters (``ros2 param set /pneubot_admittance stiffness.y 170.0``): the
+on-set callback validates with the rule's checks, the post-set callback applies them.
 
 Each wrench is paired with the joint states of its sample (same stamp, or newer): a
 wrench that arrives before them waits for them, or for the next wrench, so the
 update uses the pose of its own sample whichever message the executor takes first.
 
-``admittance/state.force_base`` is the measured force (untared) resolved in
-base_link, as the safety force limit sees it; ``force_task`` is the conditioned
-(tared) task-plane force the filter and tau_ex use.
+``admittance/state.force_base`` is the measured force (untared) resolved in base_link, as the safety
+force limit sees it; ``force_task`` is the conditioned (tared) task-plane force the filter and tau_ex use.
 """
-import math
 import sys
 
-import numpy as np
 from geometry_msgs.msg import PointStamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -31,11 +25,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from pneubot_admittance.conditioning import ForceConditioner, SensorFrameTare, sensor_to_task
-from pneubot_admittance.errors import AdmittanceConfigError, ForceInputError
-from pneubot_admittance.impedance import (AXES, DEFAULT_MAX_POLE_HZ, MINIMUM_USABLE,
-                                          PARAMETER_SPECS, AxisImpedance, ImpedanceFilter)
-from pneubot_admittance.mapping import TaskMapping
+from pneubot_admittance.admittance_rule import AdmittanceRule
+from pneubot_admittance.errors import AdmittanceConfigError, AdmittanceInputError
+from pneubot_admittance.impedance import AXES, DEFAULT_MAX_POLE_HZ, MINIMUM_USABLE, PARAMETER_SPECS, AxisImpedance
 from pneubot_description.errors import ModelConfigError, UnreachableError
 from pneubot_description.model import JOINT_NAMES, RobotModel
 from pneubot_description.node_support import (CONTROL_DEPTH, create_draining_subscription, drain, latched_qos,
@@ -43,17 +35,15 @@ from pneubot_description.node_support import (CONTROL_DEPTH, create_draining_sub
                                               stamp_to_ns as _stamp_ns)
 from pneubot_msgs.msg import AdmittanceState, SafetyStatus
 
-IMPEDANCE_PARAMETERS = tuple(f'{q}.{a}' for q in PARAMETER_SPECS for a in AXES)
 STALE_SAMPLES = 3              # wrench periods without a usable sample before the state says stale
 STALE_WALL_S = 1.0             # s of wall time without a wrench: stale even if the ROS clock stopped
 # In lockstep the chain itself waits up to a second for a slow node (the sim's lockstep_timeout_s,
 # the servo's lockstep_wait_s), most often at start-up: stale only after longer than that.
 STALE_WALL_LOCKSTEP_S = 3.0
 STALE_CHECK_PERIOD_S = 0.1     # s, steady-clock period of the staleness check (10 Hz)
+WARN_PERIOD_S = 2.0            # s (wall), at most one warning per kind of refusal this often
 SENSOR_FRAMES = ('', 'ft_sensor')
 TASK_FRAMES = ('', 'task')
-ANGLE_MARGIN_RAD = 0.5         # rad, a measured angle this far beyond a joint limit is refused
-MAX_FORCE_N = 1000.0           # N per axis, beyond any reading of the robot's sensor (limits.force is 60 N)
 
 
 class AdmittanceNode(Node):
@@ -73,9 +63,8 @@ class AdmittanceNode(Node):
         p('force.lowpass_hz', 0.0, _desc('Hz, first-order low-pass on the task force; 0 = off',
                                          0.0, 0.45 * gp('rate_hz')))
         p('force.deadband_n', 0.0, _desc('N, deadband half-width on each task force axis; 0 = off', 0.0, 20.0))
-        p('limits.max_pole_hz', DEFAULT_MAX_POLE_HZ,
-          _desc('Hz, fastest impedance pole accepted (the position loop must follow it)',
-                0.1, 20.0, read_only=True))
+        p('limits.max_pole_hz', DEFAULT_MAX_POLE_HZ, _desc('Hz, fastest impedance pole accepted (the position '
+                                                            'loop must follow it)', 0.1, 20.0, read_only=True))
         p('hold.joint1', self.model.hold_joint1,
           _desc('rad, joint1 demand (the 2-D stack holds it); default config/robot.yaml hold.joint1',
                 self.model.lower[0], self.model.upper[0], read_only=True))
@@ -85,26 +74,18 @@ class AdmittanceNode(Node):
                                             '(the last reference is held)', 0.01, 10.0, read_only=True))
 
         axes = {a: AxisImpedance(gp(f'stiffness.{a}'), gp(f'damping.{a}'), gp(f'mass.{a}')) for a in AXES}
-        self.filter = ImpedanceFilter(self.dt, axes, gp('limits.max_pole_hz'))
-        self.conditioner = ForceConditioner(self.dt, gp('force.lowpass_hz'), gp('force.deadband_n'),
-                                            history_len=max(200, int(2.0 * gp('rate_hz'))))
-        self.mapping = TaskMapping(self.model, gp('hold.joint1'))
-        self.sensor_tare = SensorFrameTare(max(2, int(round(gp('tare_window_s') / self.dt))),
-                                           self.conditioner.still_threshold_n)
+        self.rule = AdmittanceRule(self.model, self.dt, axes, gp('limits.max_pole_hz'), gp('force.lowpass_hz'),
+                                   gp('force.deadband_n'), joint1_rad=gp('hold.joint1'),
+                                   tare_window_s=gp('tare_window_s'),
+                                   history_len=max(200, int(2.0 * gp('rate_hz'))))
         self.reference_timeout_ns = int(gp('reference_timeout_s') * 1e9)
 
-        self.q = None                    # latest measured joint angles, rad
-        self.q_stamp_ns = None
+        self.q, self.q_stamp_ns = None, None     # latest measured joint angles (rad) and their stamp
         self.pending_wrench = None       # a wrench waiting for the joint states of its sample
         self.refused_count = 0           # input messages refused since start (AdmittanceState.refused_count)
-        self.reference = None            # task (x, y), m
-        self.anchor_pending = True       # re-anchor the reference at the measured end-point
+        self.warned = {}                 # kind of refusal -> wall ns of its last warning
         self.reference_arrival = None    # ROS time of the last therapy/reference
-        self.q_demand = None
-        self.safety_ok = None
-        self.last_state = None
-        self.last_wrench_ros = None
-        self.last_wrench_wall = None
+        self.last_state = self.last_wrench_ros = self.last_wrench_wall = None
         self.wrench_stale = False
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.stale_wall_s = STALE_WALL_LOCKSTEP_S if self.get_parameter('use_sim_time').value else STALE_WALL_S
@@ -132,26 +113,34 @@ class AdmittanceNode(Node):
             f'C = ({k[0].damping:g}, {k[1].damping:g}) N·s/m, M = ({k[0].mass:g}, {k[1].mass:g}) kg '
             f'(task x, y); holding the measured end-point until therapy/reference')
 
+    # The rule's state, by the names the node had (in-process tests and tools read them).
+    filter = property(lambda self: self.rule.filter)
+    reference = property(lambda self: self.rule.reference)
+    anchor_pending = property(lambda self: self.rule.anchor_pending,
+                              lambda self, value: setattr(self.rule, 'anchor_pending', bool(value)))
+
     # ------------------------------------------------------------------ inputs
+    def _refuse(self, key, text):
+        """Count a refused input message and log why (throttled per kind)."""
+        self.refused_count += 1
+        self._warn(key, f'{text} ({self.refused_count} refused since start)')
+
+    def _warn(self, key, text):
+        now = self.wall.now().nanoseconds
+        if now - self.warned.get(key, -(1 << 62)) > WARN_PERIOD_S * 1e9:
+            self.warned[key] = now
+            self.get_logger().warning(text)
+
     def _on_joint_states(self, msg):
         try:
             idx = [msg.name.index(j) for j in JOINT_NAMES]
-            q = np.array([msg.position[i] for i in idx], dtype=float)
+            q = self.rule.check_joint_angles([msg.position[i] for i in idx])
+        except AdmittanceInputError as err:          # (a ValueError: before the names' case)
+            self._refuse('joint_angles', f'joint_states refused: {err}')
+            return
         except (ValueError, IndexError):
-            self.refused_count += 1
-            self.get_logger().warning(f'joint_states: names {list(msg.name)} with {len(msg.position)} '
-                                      f'positions; need {list(JOINT_NAMES)}', throttle_duration_sec=2.0)
-            return
-        if not np.all(np.isfinite(q)):
-            self.refused_count += 1
-            self.get_logger().warning(f'joint_states: refused non-finite angles {q.tolist()} rad',
-                                      throttle_duration_sec=2.0)
-            return
-        if np.any(q < self.model.lower - ANGLE_MARGIN_RAD) or np.any(q > self.model.upper + ANGLE_MARGIN_RAD):
-            self.refused_count += 1
-            self.get_logger().warning(f'joint_states: refused angles {q.tolist()} rad, beyond the joint limits '
-                                      f'by more than {ANGLE_MARGIN_RAD} rad (a sensor fault)',
-                                      throttle_duration_sec=2.0)
+            self._refuse('joint_names', f'joint_states refused: names {list(msg.name)} with {len(msg.position)} '
+                                        f'positions; need {list(JOINT_NAMES)}')
             return
         self.q, self.q_stamp_ns = q, _stamp_ns(msg.header.stamp)
         pending = self.pending_wrench
@@ -162,15 +151,14 @@ class AdmittanceNode(Node):
     def _on_wrench(self, msg):
         drain(self.sub_joints, self._on_joint_states)   # the joint states that came before this wrench
         if msg.header.frame_id not in SENSOR_FRAMES:
-            self.refused_count += 1
-            self.get_logger().warning(f'ft_sensor/wrench in frame {msg.header.frame_id!r} refused: '
-                                      'expected ft_sensor', throttle_duration_sec=2.0)
+            self._refuse('wrench_frame', f'ft_sensor/wrench in frame {msg.header.frame_id!r} refused: '
+                                         'expected ft_sensor')
             return
         f = msg.wrench.force
-        if not all(math.isfinite(v) and abs(v) <= MAX_FORCE_N for v in (f.x, f.y, f.z)):
-            self.refused_count += 1
-            self.get_logger().warning(f'ft_sensor/wrench ({f.x}, {f.y}, {f.z}) N refused: each axis finite '
-                                      f'and within +-{MAX_FORCE_N:g} N', throttle_duration_sec=2.0)
+        try:
+            self.rule.check_wrench((f.x, f.y, f.z))
+        except AdmittanceInputError as err:
+            self._refuse('wrench', f'ft_sensor/wrench refused: {err}')
             return
         if self.q is not None and self.q_stamp_ns >= _stamp_ns(msg.header.stamp):
             self._update(msg)
@@ -185,57 +173,31 @@ class AdmittanceNode(Node):
 
     def _on_reference(self, msg):
         xy = (float(msg.point.x), float(msg.point.y))
-        if msg.header.frame_id not in TASK_FRAMES or not all(math.isfinite(v) for v in xy):
-            self.refused_count += 1
-            self.get_logger().warning(f'therapy/reference ({xy[0]}, {xy[1]}) m in frame '
-                                      f'{msg.header.frame_id!r} refused: finite, frame task',
-                                      throttle_duration_sec=2.0)
+        try:
+            if msg.header.frame_id not in TASK_FRAMES:
+                raise AdmittanceInputError(f'frame {msg.header.frame_id!r}: expected task')
+            self.rule.set_reference(xy)
+        except AdmittanceInputError as err:
+            self._refuse('reference', f'therapy/reference ({xy[0]}, {xy[1]}) m refused: {err}')
             return
-        self.reference = np.array(xy)
-        self.anchor_pending = False
         self.reference_arrival = self.get_clock().now()
 
     def _on_safety_status(self, msg):
-        ok = msg.state == SafetyStatus.OK
-        if ok and self.safety_ok is not True:
-            self.filter.reset()
-            self.anchor_pending = True
+        if self.rule.on_safety(msg.state == SafetyStatus.OK):
             self.reference_arrival = None
             self.get_logger().info('safety OK: offset cleared, reference re-anchored at the measured end-point')
-        self.safety_ok = ok
 
     # ------------------------------------------------------------------ the cycle
     def _update(self, wrench):
-        q = self.q
-        f_sensor = np.array([wrench.wrench.force.x, wrench.wrench.force.y, wrench.wrench.force.z])
-        o_task, o_ft = self.model.fk_frames(q)
+        f = wrench.wrench.force
         try:
-            # The bias is fixed in the sensor frame: remove it there, before the rotation, so the
-            # tare stays right as the arm turns.
-            f_raw = sensor_to_task(self.sensor_tare.remove(f_sensor), o_task.rotation.T @ o_ft.rotation)
-            self.sensor_tare.record(f_sensor)
-            force = self.conditioner.update(f_raw)
-            offset = np.array(self.filter.update(force[0], force[1]))
-            tau = self.mapping.external_torques(q, force)
-        except ForceInputError as err:
-            self.refused_count += 1
-            self.get_logger().warning(f'ft_sensor/wrench sample refused: {err}', throttle_duration_sec=2.0)
+            step = self.rule.update(self.q, (f.x, f.y, f.z))
+        except AdmittanceInputError as err:
+            self._refuse('sample', f'ft_sensor/wrench sample refused: {err}')
             return
-        measured = o_task.actInv(o_ft).translation[:2].copy()
-        if self.safety_ok is False:
-            # Latched: follow the measured end-point with no offset, so a demand computed before
-            # this node sees the reset is already where the floating arm is (bumpless restart).
-            self.filter.reset()
-            offset = np.zeros(2)
-            self.anchor_pending = True
-        if self.anchor_pending:
-            self.reference, self.anchor_pending = measured.copy(), False
-        try:
-            result = self.mapping.demand(self.reference, offset, self.q_demand)
         except UnreachableError as err:   # non-finite input only; never expected here
             self.get_logger().error(f'no joint demand for this sample: {err}', throttle_duration_sec=2.0)
             return
-        self.q_demand = result.q
         # The wrench's own stamp, not this node's clock at the update: in lockstep the clock can lag
         # the samples (its /clock taken after several wrenches) and then jump, which looked like
         # a 33-70 ms sensor gap where there was none.
@@ -246,36 +208,33 @@ class AdmittanceNode(Node):
 
         demand = self.msg_demand
         demand.header.stamp = wrench.header.stamp
-        demand.position = np.asarray(result.q, dtype=float).tolist()
-        demand.effort = np.asarray(tau, dtype=float).tolist()
+        demand.position = step.q_demand.tolist()
+        demand.effort = step.tau_ex.tolist()
         self.pub_demand.publish(demand)
-        self._publish_state(wrench.header.stamp, offset, result, measured, force,
-                            o_ft.rotation @ np.asarray(f_sensor, dtype=float))
+        self._publish_state(wrench.header.stamp, step)
 
     def _impedance_arrays(self):
         """K, C, M per axis into the state message: at start and after a parameter change only."""
         imp = [self.filter.params(a) for a in AXES]
-        s = self.msg_state
-        s.stiffness = [float(i.stiffness) for i in imp]
-        s.damping = [float(i.damping) for i in imp]
-        s.mass = [float(i.mass) for i in imp]
+        for quantity in PARAMETER_SPECS:               # stiffness, damping, mass
+            setattr(self.msg_state, quantity, [float(getattr(i, quantity)) for i in imp])
 
-    def _publish_state(self, stamp, offset, result, measured, force, force_base):
+    def _publish_state(self, stamp, step):
         s = self.msg_state
         s.header.stamp = stamp
         s.refused_count = self.refused_count
-        s.reference.x, s.reference.y = self.reference.tolist()
-        s.offset.x, s.offset.y = np.asarray(offset, dtype=float).tolist()
-        s.commanded.x, s.commanded.y = np.asarray(result.commanded_xy, dtype=float).tolist()
-        s.measured.x, s.measured.y = measured.tolist()
-        s.force_task.x, s.force_task.y = np.asarray(force, dtype=float)[:2].tolist()
-        s.force_base.x, s.force_base.y, s.force_base.z = np.asarray(force_base, dtype=float).tolist()
-        s.workspace_limited = bool(result.limited)
+        s.reference.x, s.reference.y = step.reference_xy.tolist()
+        s.offset.x, s.offset.y = step.offset_xy.tolist()
+        s.commanded.x, s.commanded.y = step.commanded_xy.tolist()
+        s.measured.x, s.measured.y = step.measured_xy.tolist()
+        s.force_task.x, s.force_task.y = step.force_task.tolist()
+        s.force_base.x, s.force_base.y, s.force_base.z = step.force_base.tolist()
+        s.workspace_limited = step.workspace_limited
         s.reference_stale = self._reference_stale()
         s.wrench_stale = False
-        s.tared = bool(self.sensor_tare.tared)
-        if result.limited:
-            s.note = f'workspace limited: {result.reason}'
+        s.tared = step.tared
+        if step.workspace_limited:
+            s.note = f'workspace limited: {step.limit_reason}'
         elif self.reference_arrival is None:
             s.note = 'holding the measured end-point (no therapy/reference since start or reset)'
         else:
@@ -284,10 +243,8 @@ class AdmittanceNode(Node):
         self.pub_state.publish(s)
 
     def _reference_stale(self):
-        if self.reference_arrival is None:
-            return True
-        age_ns = (self.get_clock().now() - self.reference_arrival).nanoseconds
-        return age_ns > self.reference_timeout_ns
+        return (self.reference_arrival is None
+                or (self.get_clock().now() - self.reference_arrival).nanoseconds > self.reference_timeout_ns)
 
     def _check_stale(self):
         if self.last_wrench_ros is None or self.wrench_stale:
@@ -307,52 +264,29 @@ class AdmittanceNode(Node):
 
     # ------------------------------------------------------------------ services
     def _srv_tare(self, _req, res):
-        # The bias of the recent raw sensor-frame forces; refused if they varied.
-        result = self.sensor_tare.take()
+        result = self.rule.tare()      # the bias of the recent raw sensor-frame forces; refused if they varied
         res.success, res.message = result.ok, result.reason
-        if res.success:
-            self.get_logger().info(f'admittance/tare: {res.message}')
-        else:
-            self.get_logger().warning(f'admittance/tare: {res.message}')
+        (self.get_logger().info if res.success else self.get_logger().warning)(f'admittance/tare: {res.message}')
         return res
 
     # ------------------------------------------------------------------ parameters
     def _on_set_parameters(self, params):
-        impedance = {}
         try:
-            for prm in params:
-                if prm.name in IMPEDANCE_PARAMETERS:
-                    impedance[prm.name] = prm.value
-                elif prm.name == 'force.lowpass_hz':
-                    ForceConditioner(self.dt, lowpass_hz=prm.value)       # the core's check only
-                elif prm.name == 'force.deadband_n':
-                    ForceConditioner(self.dt, deadband_n=prm.value)
-            self.filter.validate_parameters(impedance)
-        except (AdmittanceConfigError, TypeError) as err:
+            self.rule.check_settings([(prm.name, prm.value) for prm in params])
+        except AdmittanceConfigError as err:
             return SetParametersResult(successful=False, reason=str(err))
-        except (ArithmeticError, ValueError) as err:
-            # A value inside the ranges the filter cannot be computed with (mass.x = 5e-324 kg: the
-            # pole finder overflows); refuse it rather than let the exception end the node.
-            given = ', '.join(f'{prm.name} = {prm.value!r}' for prm in params)
-            return SetParametersResult(successful=False,
-                                       reason=f'{given}: refused, the impedance cannot be computed ({err})')
         return SetParametersResult(successful=True)
 
     def _post_set_parameters(self, params):
-        changes = {prm.name: prm.value for prm in params if prm.name in IMPEDANCE_PARAMETERS}
         try:
-            for axis, imp in self.filter.validate_parameters(changes).items():
-                self.filter.set_axis(axis, imp)
-                self._impedance_arrays()
-                self.get_logger().info(
-                    f'axis {axis}: K = {imp.stiffness:g} N/m, C = {imp.damping:g} N·s/m, M = {imp.mass:g} kg')
-            for prm in params:
-                if prm.name == 'force.lowpass_hz':
-                    self.conditioner.set_lowpass(prm.value)
-                elif prm.name == 'force.deadband_n':
-                    self.conditioner.set_deadband(prm.value)
+            changed = self.rule.apply_settings([(prm.name, prm.value) for prm in params])
         except AdmittanceConfigError as err:   # validated in the on-set callback; never expected
             self.get_logger().error(f'parameter change not applied: {err}')
+            changed = {}
+        self._impedance_arrays()
+        for axis, imp in changed.items():
+            self.get_logger().info(f'axis {axis}: K = {imp.stiffness:g} N/m, C = {imp.damping:g} N·s/m, '
+                                   f'M = {imp.mass:g} kg')
 
 
 def main(args=None):

@@ -6,7 +6,7 @@ response or a log line).  All subclass ``ValueError`` so that callers that
 only know the standard exception still catch them.
 """
 
-__all__ = ['AdmittanceConfigError', 'ForceInputError', 'TrajectoryError']
+__all__ = ['AdmittanceConfigError', 'AdmittanceInputError', 'ForceInputError', 'TrajectoryError']
 
 
 class AdmittanceConfigError(ValueError):
@@ -20,7 +20,16 @@ class AdmittanceConfigError(ValueError):
     """
 
 
-class ForceInputError(ValueError):
+class AdmittanceInputError(ValueError):
+    """A sample the admittance rule refuses: joint angles, force or reference.
+
+    NaN, Inf, a wrong shape or a value beyond what the sensor can read; the
+    message names the field (``q``, ``wrench_sensor``, ``reference``), the
+    value and what is allowed.  Raised before any state is changed.
+    """
+
+
+class ForceInputError(AdmittanceInputError):
     """A force sample, or the rotation that resolves it, that cannot be used.
 
     NaN, Inf, a wrong shape, or a matrix that is not a rotation.  Raised
