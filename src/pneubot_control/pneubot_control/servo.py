@@ -20,11 +20,17 @@ Example
 >>> servo = Servo(ServoConfig(), RobotModel.load())          # doctest: +SKIP
 >>> step = servo.update(q_meas, demand, tau_ex)              # doctest: +SKIP
 >>> step.output                                              # V per joint
+
+:class:`DemandMatcher` pairs each joint-states sample with the joint demand
+that answers it (docs/design.md, "One control cycle", step 3, and "The stamp
+rule"): in lockstep the demand stamped like the sample, in realtime the newest.
 """
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -36,7 +42,7 @@ from pneubot_control.rst import RstController, design_rst
 from pneubot_control.selftune import AdaptiveRst, SelfTuneConfig
 from pneubot_driver.estimate import VelocityEstimator
 
-__all__ = ['RstSpec', 'ServoConfig', 'ServoStep', 'Servo', 'CONTROLLERS']
+__all__ = ['RstSpec', 'ServoConfig', 'ServoStep', 'Servo', 'CONTROLLERS', 'Demand', 'DemandMatcher']
 
 CONTROLLERS = ('pid', 'pole_placement')
 
@@ -282,3 +288,129 @@ class Servo:
         self._last_feedback = fb
         self._last_demand = d.copy()
         return ServoStep(d, q, d - q, vel, fb, ff, u_unsat, u, clamped, lin_clamped)
+
+
+# ---------------------------------------------------------------------------------- demand matching
+
+class Demand(NamedTuple):
+    """One joint demand as the servo uses it."""
+
+    q: np.ndarray           # rad, demand per joint
+    tau_ex: np.ndarray      # N·m, the patient's torque per joint (its feed-forward opposes it)
+    stamp_s: float          # s, stamp of the sample it answers
+
+
+class DemandMatcher:
+    """Pairs each joint-states sample with its joint demand, and ages the demand used.
+
+    In lockstep (``sample(..., match_exact=True)``) a sample is answered by the
+    demand stamped exactly like it; if that has not come, the sample waits for it
+    (``add`` releases it), and is answered with the newest demand when the next
+    sample comes or when the caller's wait runs out (``waited_s``, ``release``).
+    Otherwise a sample is answered at once with the newest demand. A demand older
+    than the newest one, or stamped more than ``ahead_s`` after the newest sample,
+    is refused (``refusal``): it would replace the newest, its age latching a stop,
+    or stay "newest" until real demands catch up with its stamp.
+
+    The age of a demand at a sample (``age_s``) counts the samples between the
+    demand's and this one, times ``dt_s`` (docs/design.md, "Safety": a stall of
+    the whole machine takes no samples and ages nothing); beyond the last
+    ``sample_memory`` samples, the stamp difference.
+
+    Parameters
+    ----------
+    dt_s : float
+        Sample period, s.
+    ahead_s : float, optional
+        s, how far after the newest sample a demand's stamp may be.
+    keep : int, optional
+        Demands kept for matching, the newest.
+    sample_memory : int, optional
+        Sample stamps kept for the age count.
+
+    Sample keys are any ordered, hashable exact form of the stamp (the node's is
+    (sec, nanosec)); payloads are what the caller needs to run the sample.
+    """
+
+    def __init__(self, dt_s, ahead_s=0.05, keep=50, sample_memory=64):
+        self.dt_s = float(dt_s)
+        self.ahead_s = float(ahead_s)
+        self.keep = int(keep)
+        self.sample_memory = int(sample_memory)
+        self.demands = {}               # sample key -> Demand
+        self.latest = None              # the newest Demand accepted
+        self.waiting = None             # (key, payload): the sample waiting for its demand (lockstep)
+        self.waiting_since_s = None     # the caller's clock when it began waiting, s
+        self.last_stamp_s = None        # stamp of the newest sample, s
+        self.recent_stamps = []         # stamps of the last sample_memory samples, s (increasing)
+
+    def refusal(self, demand):
+        """Why ``demand`` is refused, as (kind, text), or None if it may be added."""
+        if self.latest is not None and demand.stamp_s < self.latest.stamp_s:
+            return ('demand_old', f'refused joint_demand stamped {demand.stamp_s:.6f} s: older than the newest '
+                                  f'one, {self.latest.stamp_s:.6f} s')
+        if self.last_stamp_s is not None and demand.stamp_s > self.last_stamp_s + self.ahead_s:
+            return ('demand_future', f'refused joint_demand stamped {demand.stamp_s:.6f} s: '
+                                     f'{demand.stamp_s - self.last_stamp_s:.3f} s after the newest joint state')
+        return None
+
+    def add(self, key, demand):
+        """Take a demand (check ``refusal`` first); the payload of the sample it releases, or None."""
+        self.latest = demand
+        self.demands[key] = demand
+        if len(self.demands) > self.keep:
+            for k in sorted(self.demands)[:-self.keep]:
+                del self.demands[k]
+        if self.waiting is not None and self.waiting[0] == key:
+            payload = self.waiting[1]
+            self.waiting = None
+            return payload
+        return None
+
+    def sample(self, key, stamp_s, payload, match_exact, now_s=0.0):
+        """A new sample; the (payload, Demand or None) pairs to run now, in order.
+
+        ``match_exact``: lockstep with someone publishing demands. ``now_s``: the caller's clock
+        (s), for ``waited_s``. Demand None: none since the start or the last ``restart``.
+        """
+        self.last_stamp_s = stamp_s
+        self.recent_stamps.append(stamp_s)
+        if len(self.recent_stamps) > self.sample_memory:
+            del self.recent_stamps[0]
+        if not match_exact:
+            return [(payload, self.latest)]
+        entry = self.demands.get(key)
+        if entry is not None:
+            return [(payload, entry)]
+        # The demand of the previous waiting sample never came: answer it with the newest one.
+        run = [] if self.waiting is None else [(self.waiting[1], self.latest)]
+        self.waiting, self.waiting_since_s = (key, payload), now_s
+        return run
+
+    def waited_s(self, now_s):
+        """How long (s, the caller's clock) a sample has waited for its demand; None if none waits."""
+        if self.waiting is None or self.waiting_since_s is None:
+            return None
+        return now_s - self.waiting_since_s
+
+    def release(self):
+        """Stop waiting: (payload, newest Demand or None) of the waiting sample, or None if none waits."""
+        if self.waiting is None:
+            return None
+        payload = self.waiting[1]
+        self.waiting = None
+        return payload, self.latest
+
+    def restart(self, stamp_s):
+        """A reset at sample ``stamp_s``: drop the demands computed for samples before it."""
+        self.demands = {k: v for k, v in self.demands.items() if v.stamp_s >= stamp_s - 1e-9}
+        if self.latest is not None and self.latest.stamp_s < stamp_s - 1e-9:
+            self.latest = None
+
+    def age_s(self, now_s, then_s):
+        """Age at sample ``now_s`` of what answered sample ``then_s``, s: the samples between, times dt_s."""
+        stamps = self.recent_stamps
+        if not stamps or then_s < stamps[0] - 1e-6:
+            return max(0.0, now_s - then_s)
+        n = bisect.bisect_right(stamps, now_s + 1e-6) - bisect.bisect_right(stamps, then_s + 1e-6)
+        return max(0, n) * self.dt_s

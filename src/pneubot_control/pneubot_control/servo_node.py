@@ -7,12 +7,12 @@ for the /joint_demand stamped like the joint states; in realtime it uses the
 newest demand. On the transition of /safety/status to OK it restarts from the
 measured pose (docs/design.md, "Start and reset").
 
-The demand age in each command counts samples (joint states) between the
-demand's sample and this one, times the period: a stall of the whole machine
-takes no samples and ages nothing. Until the first demand after a reset it
-grows from the reset, so an admittance that never answers stops the robot.
+The stamp matching and the demand age are :class:`pneubot_control.servo.DemandMatcher`'s:
+the age in each command counts samples (joint states) between the demand's sample
+and this one, times the period, so a stall of the whole machine takes no samples and
+ages nothing. Until the first demand after a reset it grows from the reset, so an
+admittance that never answers stops the robot.
 """
-import bisect
 import math
 import sys
 from dataclasses import replace
@@ -25,7 +25,7 @@ from sensor_msgs.msg import JointState
 
 from pneubot_control.errors import ControlConfigError
 from pneubot_control.pid import PidGains
-from pneubot_control.servo import CONTROLLERS, RstSpec, Servo, ServoConfig
+from pneubot_control.servo import CONTROLLERS, Demand, DemandMatcher, RstSpec, Servo, ServoConfig
 from pneubot_description.model import JOINT_NAMES, RobotModel
 from pneubot_description.node_support import (CONTROL_DEPTH, create_draining_subscription, drain, latched_qos,
                                               parameter_descriptor as _desc, run_node, sample_depth,
@@ -94,17 +94,13 @@ class ServoNode(Node):
         # Messages built once and filled each sample.
         self.msg_cmd = ValveCommand(name=list(JOINT_NAMES))
         self.msg_state = ServoState(name=list(JOINT_NAMES))
-        self.waiting_since = None
-        self.demands = {}           # stamp (sec, nanosec) -> (q_d, tau_ex, stamp_s)
-        self.latest_demand = None   # (q_d, tau_ex, stamp_s)
-        self.waiting = None         # joint states waiting for their demand (lockstep)
+        # Joint states paired with their demands, keyed by stamp (sec, nanosec); payload (q, stamp).
+        self.matcher = DemandMatcher(self.dt, DEMAND_AHEAD_S, sample_memory=SAMPLE_MEMORY)
         self.safety_ok = False
         self.need_reset = True
         self.last_q = None
-        self.last_stamp_s = None    # stamp of the newest joint states used, s
         self.hold_q = None
         self.reset_stamp_s = None   # stamp of the first sample after the last reset (OK)
-        self.recent_stamps = []     # stamps of the last SAMPLE_MEMORY joint states, s (increasing)
         self.warned = {}
         self.refused_count = 0   # input messages refused since start (ServoState.refused_count)
         self.get_logger().info(f'pneubot_servo: {self.servo.cfg.controller} at {1 / self.dt:.0f} Hz, '
@@ -177,6 +173,14 @@ class ServoNode(Node):
         arr = np.array([order[j] for j in JOINT_NAMES], dtype=float)
         return arr if np.all(np.isfinite(arr)) else None
 
+    @property
+    def latest_demand(self):
+        """The newest demand accepted, a Demand (q, tau_ex, stamp_s), or None."""
+        return self.matcher.latest
+
+    def _wall_s(self):
+        return self.wall.now().nanoseconds * 1e-9
+
     def _on_demand(self, msg):
         q_d = self._ordered(msg, 'position')
         if q_d is None:
@@ -185,28 +189,14 @@ class ServoNode(Node):
         tau = self._ordered(msg, 'effort') if len(msg.effort) else np.zeros(3)
         if tau is None:
             tau = np.zeros(3)
-        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-        entry = (q_d, tau, _seconds(msg.header.stamp))
-        # A demand answers one of the robot's samples: not older than the newest demand (it would
-        # replace it, its age latching a stop), not ahead of the newest joint state (it would stay
-        # "newest" and be followed until real demands catch up with its stamp).
-        if self.latest_demand is not None and entry[2] < self.latest_demand[2]:
-            self._refuse('demand_old', f'refused joint_demand stamped {entry[2]:.6f} s: older than the newest '
-                                     f'one, {self.latest_demand[2]:.6f} s')
+        entry = Demand(q_d, tau, _seconds(msg.header.stamp))
+        refusal = self.matcher.refusal(entry)
+        if refusal is not None:
+            self._refuse(*refusal)
             return
-        if self.last_stamp_s is not None and entry[2] > self.last_stamp_s + DEMAND_AHEAD_S:
-            self._refuse('demand_future', f'refused joint_demand stamped {entry[2]:.6f} s: '
-                                        f'{entry[2] - self.last_stamp_s:.3f} s after the newest joint state')
-            return
-        self.latest_demand = entry
-        self.demands[key] = entry
-        if len(self.demands) > 50:
-            for k in sorted(self.demands)[:-50]:
-                del self.demands[k]
-        if self.waiting is not None and self.waiting[0] == key:
-            _, q, stamp = self.waiting
-            self.waiting = None
-            self._control(q, stamp, entry)
+        released = self.matcher.add((msg.header.stamp.sec, msg.header.stamp.nanosec), entry)
+        if released is not None:          # the joint states that waited for this demand (lockstep)
+            self._control(*released, entry)
 
     def _on_joints(self, msg):
         drain(self.sub_demand, self._on_demand)      # every demand that came, before this sample
@@ -224,40 +214,17 @@ class ServoNode(Node):
                                        f'[{lo[i]:.3f}, {hi[i]:.3f}] rad (joint limits +- {ANGLE_MARGIN_RAD} rad)')
             return
         self.last_q = q
-        self.last_stamp_s = _seconds(msg.header.stamp)
-        self.recent_stamps.append(self.last_stamp_s)
-        if len(self.recent_stamps) > SAMPLE_MEMORY:
-            del self.recent_stamps[0]
         key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
         # Wait for the matching demand only when someone publishes demands.
-        if self.lockstep and self._demand_publishers() > 0:
-            entry = self.demands.get(key)
-            if entry is None:
-                if self.waiting is not None:
-                    # The demand of the previous sample never came: answer it with the newest one.
-                    _, q_prev, stamp_prev = self.waiting
-                    self._control(q_prev, stamp_prev, self.latest_demand)
-                self.waiting = (key, q, msg.header.stamp)
-                self.waiting_since = self.wall.now()
-                return
-            self._control(q, msg.header.stamp, entry)
-        else:
-            self._control(q, msg.header.stamp, self.latest_demand)
-
-    def _age_s(self, now_s, then_s):
-        """Age at sample ``now_s`` of what answered sample ``then_s``: the samples between, times the
-        period (docs/design.md, "Safety": counted in samples, so a stall of the whole machine, which
-        takes no samples, does not age a demand); the stamp difference beyond the samples kept."""
-        stamps = self.recent_stamps
-        if not stamps or then_s < stamps[0] - 1e-6:
-            return max(0.0, now_s - then_s)
-        n = bisect.bisect_right(stamps, now_s + 1e-6) - bisect.bisect_right(stamps, then_s + 1e-6)
-        return max(0, n) * self.dt
+        match_exact = self.lockstep and self._demand_publishers() > 0
+        for (q_s, stamp), demand in self.matcher.sample(key, _seconds(msg.header.stamp), (q, msg.header.stamp),
+                                                        match_exact, self._wall_s() if match_exact else 0.0):
+            self._control(q_s, stamp, demand)
 
     def _demand_publishers(self):
         """Publishers of joint_demand, counted at most every PUBLISHER_CHECK_S (a graph query)."""
         count, at = self.demand_publishers
-        now = self.wall.now().nanoseconds * 1e-9
+        now = self._wall_s()
         if now - at > PUBLISHER_CHECK_S:
             count = self.count_publishers('joint_demand')
             self.demand_publishers = (count, now)
@@ -266,13 +233,10 @@ class ServoNode(Node):
     def _lockstep_timeout(self):
         # Lockstep: a demand that does not come within lockstep_wait_s is answered with the newest one
         # (its age then tells the safety module), so the graph never hangs on a dead admittance node.
-        if self.waiting is None or self.waiting_since is None:
-            return
-        waited = (self.wall.now() - self.waiting_since).nanoseconds * 1e-9
-        if waited > self.get_parameter('lockstep_wait_s').value:
-            _, q, stamp = self.waiting
-            self.waiting = None
-            self._control(q, stamp, self.latest_demand)
+        waited = self.matcher.waited_s(self._wall_s())
+        if waited is not None and waited > self.get_parameter('lockstep_wait_s').value:
+            (q, stamp), demand = self.matcher.release()
+            self._control(q, stamp, demand)
 
     def _on_safety(self, msg):
         ok = msg.state == SafetyStatus.OK
@@ -292,18 +256,16 @@ class ServoNode(Node):
             if self.safety_ok:
                 # Demands for samples before the reset were computed for the old pose: drop them.
                 # Those for this sample on (lockstep: already here) follow the measured pose: keep.
-                self.demands = {k: v for k, v in self.demands.items() if v[2] >= stamp_s - 1e-9}
-                if self.latest_demand is not None and self.latest_demand[2] < stamp_s - 1e-9:
-                    self.latest_demand = None
+                self.matcher.restart(stamp_s)
         if demand is None:
             # No demand since the reset (or since the start): its age grows from then, so an
             # admittance that never answers (dead, however early, or never heard) stops the robot
             # within timeouts.demand, and before a reset keeps the reset refused.
             q_d, tau = self.hold_q, np.zeros(3)
-            age = self._age_s(stamp_s, self.reset_stamp_s) + self.dt
+            age = self.matcher.age_s(stamp_s, self.reset_stamp_s) + self.dt
         else:
             q_d, tau, d_stamp = demand
-            age = self._age_s(stamp_s, d_stamp)
+            age = self.matcher.age_s(stamp_s, d_stamp)
         if not self.safety_ok:
             # Latched: track the measured pose so the restart is bumpless; the safety module owns the valves.
             q_d = q
