@@ -60,6 +60,7 @@ Example
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -180,8 +181,9 @@ class AdmittanceRule:
         self.mapping = mapping if mapping is not None else TaskMapping(model, joint1_rad)
         self.sensor_tare = SensorFrameTare(max(2, int(round(float(tare_window_s) / self.dt_s))),
                                            self.conditioner.still_threshold_n)
-        self._q_lo = np.asarray(model.lower, dtype=float) - ANGLE_MARGIN_RAD
-        self._q_hi = np.asarray(model.upper, dtype=float) + ANGLE_MARGIN_RAD
+        # Plain floats: the checks run on every sample, and scalar tests are cheaper than numpy's.
+        self._q_bounds = [(float(lo) - ANGLE_MARGIN_RAD, float(hi) + ANGLE_MARGIN_RAD)
+                          for lo, hi in zip(model.lower, model.upper)]
         self.reference = None            # task (x, y) in force, m
         self.anchor_pending = True       # re-anchor the reference at the measured end-point
         self.q_demand = None             # previous joint demand, rad (seeds the nearest-point search)
@@ -191,14 +193,14 @@ class AdmittanceRule:
     def check_joint_angles(self, q):
         """q (3,) rad as an array, or AdmittanceInputError naming the joint and the allowed range."""
         q = _vector(q, 3, 'q', 'rad', 'joint1, joint2, joint3')
-        if not np.all(np.isfinite(q)):
-            raise AdmittanceInputError(f'q = {q.tolist()} rad: not finite')
-        outside = np.nonzero((q < self._q_lo) | (q > self._q_hi))[0]
-        if outside.size:
-            i = int(outside[0])
-            raise AdmittanceInputError(
-                f'q: {self.model.joint_names[i]} = {q[i]:.6g} rad, outside [{self._q_lo[i]:.3f}, '
-                f'{self._q_hi[i]:.3f}] rad (the joint limits +- {ANGLE_MARGIN_RAD} rad: a sensor fault)')
+        values = q.tolist()
+        if not all(math.isfinite(v) for v in values):
+            raise AdmittanceInputError(f'q = {values} rad: not finite')
+        for name, v, (lo, hi) in zip(self.model.joint_names, values, self._q_bounds):
+            if not lo <= v <= hi:
+                raise AdmittanceInputError(
+                    f'q: {name} = {v:.6g} rad, outside [{lo:.3f}, {hi:.3f}] rad (the joint limits '
+                    f'+- {ANGLE_MARGIN_RAD} rad: a sensor fault)')
         return q
 
     @staticmethod
@@ -208,8 +210,9 @@ class AdmittanceRule:
             f = _vector(wrench_sensor, 3, 'wrench_sensor', 'N', 'ft_sensor x, y, z')
         except AdmittanceInputError as err:
             raise ForceInputError(str(err)) from None
-        if not np.all(np.isfinite(f)) or np.any(np.abs(f) > MAX_FORCE_N):
-            raise ForceInputError(f'wrench_sensor = ({f[0]}, {f[1]}, {f[2]}) N: each axis finite and within '
+        x, y, z = f.tolist()
+        if not all(math.isfinite(v) and abs(v) <= MAX_FORCE_N for v in (x, y, z)):
+            raise ForceInputError(f'wrench_sensor = ({x}, {y}, {z}) N: each axis finite and within '
                                   f'+-{MAX_FORCE_N:g} N')
         return f
 
@@ -217,8 +220,9 @@ class AdmittanceRule:
     def check_reference(reference_xy):
         """Therapy reference (2,) m as an array, or AdmittanceInputError naming it."""
         p = _vector(reference_xy, 2, 'reference', 'm', 'task x, y')
-        if not np.all(np.isfinite(p)):
-            raise AdmittanceInputError(f'reference = ({p[0]}, {p[1]}) m: not finite')
+        x, y = p.tolist()
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise AdmittanceInputError(f'reference = ({x}, {y}) m: not finite')
         return p
 
     # ------------------------------------------------------------------ events between samples
