@@ -11,7 +11,8 @@ with its numbers, its floor checks and its figures:
 4. task space (Section 5, Fig. 9): the extend-and-retract trajectory with
    PID, pole placement and pole placement with anti-windup at faster poles;
 5. impedance tests 1-5 (Section 6, Figs. 11-15), the closed loop of the
-   admittance node built sample by sample on the batch API;
+   admittance node's rule (admittance_rule.py) and the servo, sample by
+   sample on the batch API;
 6. timing of the live graph (realtime, every node its own process);
 7. simulation speed (batch and lockstep graph real-time factors);
 8. endurance: recorded lockstep sessions at 100 and 250 Hz with their counts
@@ -618,16 +619,17 @@ class TrackingLoop:
 
 
 class ImpedanceLoop:
-    """Batch controller: the admittance node and the servo, one control period per call.
+    """Batch controller: the admittance node's rule and the servo, one control period per call.
 
-    Per sample, as ``admittance_node`` and ``servo_node`` do it (docs/design.md, "One control cycle"):
-    the sensor force is rotated into the task frame at the measured pose
-    (:func:`~pneubot_admittance.conditioning.sensor_to_task`), conditioned (tare),
-    run through x_i/F = 1/(C s + K) per axis, added to the reference and limited to
-    the reachable workspace (:class:`~pneubot_admittance.mapping.TaskMapping`);
-    tau_ex = J^T F feeds the servo's feed-forward. Before ``t_start_s`` the force
-    sensor is only watched; at ``t_start_s`` it is tared over that still window
-    and the filter starts.
+    Per sample, the admittance's cycle is :class:`~pneubot_admittance.admittance_rule.AdmittanceRule`,
+    the code ``admittance_node`` runs (docs/design.md, "One control cycle"): the sensor force,
+    its bias removed in the sensor frame, rotated into the task frame at the measured pose,
+    run through x_i/F = 1/(C s + K) per axis, added to the reference and limited to the
+    reachable workspace; tau_ex = J^T F feeds the servo's feed-forward. As ``./pneubot up``
+    starts the graph (docs/design.md, "Start and reset"): until ``t_start_s`` the rule is
+    latched and the sensor only watched while the servo holds the home pose; at
+    ``t_start_s`` the sensor is tared over that still window and the safety status turns
+    OK, and the filter starts.
 
     Parameters
     ----------
@@ -646,44 +648,38 @@ class ImpedanceLoop:
     """
 
     def __init__(self, model, servo_config, stiffness, damping, dt_s, reference, t_start_s, mapping=None):
-        from pneubot_admittance.conditioning import ForceConditioner
-        from pneubot_admittance.impedance import AxisImpedance, ImpedanceFilter
+        from pneubot_admittance.admittance_rule import AdmittanceRule
+        from pneubot_admittance.impedance import AxisImpedance
         from pneubot_admittance.mapping import TaskMapping
         from pneubot_control.servo import Servo
         self.model = model
         self.reference = reference
         self.t_start_s = float(t_start_s)
-        self.mapping = mapping or TaskMapping(model)
-        self.conditioner = ForceConditioner(dt_s)
-        self.filter = ImpedanceFilter(dt_s, {a: AxisImpedance(stiffness, damping) for a in ('x', 'y')})
+        self.rule = AdmittanceRule(model, dt_s, {a: AxisImpedance(stiffness, damping) for a in ('x', 'y')},
+                                   tare_window_s=self.t_start_s, mapping=mapping or TaskMapping(model))
+        self.rule.on_safety(False)          # latched until t_start_s, as the graph starts
         self.servo = Servo(servo_config, model)
         self.hold_xy = np.asarray(model.home_xy, dtype=float)
-        q0 = model.ik(self.hold_xy)
-        self.servo.reset(q0, self.servo.holding_feedback(q0))
-        self.q_demand = q0
-        self.n_tare = max(2, int(round(self.t_start_s / dt_s)))
+        self.q_hold = model.ik(self.hold_xy)
+        self.servo.reset(self.q_hold, self.servo.holding_feedback(self.q_hold))
         self.tare = None
         self.log = {'ref': [], 'offset': [], 'force': []}
 
     def __call__(self, t_s, sample):
-        from pneubot_admittance.conditioning import sensor_to_task
         q = sample.q_meas
-        force = self.conditioner.update(sensor_to_task(sample.force_sensor, self.model.rotation_task_sensor(q)))
         if t_s < self.t_start_s - 1e-9:
-            ref, offset, tau = self.hold_xy, np.zeros(2), None
+            step = self.rule.update(q, sample.force_sensor)      # latched: the tare window fills
+            ref, q_d, tau = self.hold_xy, self.q_hold, None
         else:
             if self.tare is None:
-                self.tare = self.conditioner.tare_recent(self.n_tare)
-                force = force - self.conditioner.tare_offset if self.tare.ok else force
-            offset = np.array(self.filter.update(force[0], force[1]))
-            tau = self.mapping.external_torques(q, force)
-            ref = np.asarray(self.reference(t_s), dtype=float)
-        demand = self.mapping.demand(ref, offset, self.q_demand)
-        self.q_demand = demand.q
+                self.tare = self.rule.tare()       # ./pneubot up: /admittance/tare, then /safety/reset
+                self.rule.on_safety(True)
+            step = self.rule.update(q, sample.force_sensor, self.reference(t_s))
+            ref, q_d, tau = step.reference_xy, step.q_demand, step.tau_ex
         self.log['ref'].append(ref)
-        self.log['offset'].append(offset)
-        self.log['force'].append(force)
-        return self.servo.update(q, demand.q, tau).output
+        self.log['offset'].append(step.offset_xy)
+        self.log['force'].append(step.force_task)
+        return self.servo.update(q, q_d, tau).output
 
 
 def _extend_retract(bench, repetitions, t0_s):
