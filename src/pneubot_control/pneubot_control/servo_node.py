@@ -15,7 +15,6 @@ admittance that never answers stops the robot.
 """
 import math
 import sys
-from dataclasses import replace
 
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
@@ -51,8 +50,10 @@ class ServoNode(Node):
         p('gravity_compensation', d.gravity_compensation,
           _desc('feed-forward of the robot model\'s gravity torque at the measured pose'))
         p('u_limit_v', self.model.valves.u_limit_v, _desc('V, control voltage saturation', 0.001, 10.0))
-        p('velocity_filter_hz', d.velocity_filter_hz, _desc('Hz, low-pass of the differentiated angle (velocity estimate)', 0.1, 49.0))
-        p('lockstep_wait_s', 0.5, _desc('s, wall time to wait for the demand stamped like the joint states (lockstep)', 0.001, 10.0))
+        p('velocity_filter_hz', d.velocity_filter_hz,
+          _desc('Hz, low-pass of the differentiated angle (velocity estimate)', 0.1, 49.0))
+        p('lockstep_wait_s', 0.5,
+          _desc('s, wall time to wait for the demand stamped like the joint states (lockstep)', 0.001, 10.0))
         for j in JOINT_NAMES:
             g = d.pid[j]
             # Ranges of what a loop with a +-0.12 V valve can use: kp 5 V/rad turns 0.5 mrad of
@@ -63,12 +64,14 @@ class ServoNode(Node):
             r = d.rst[j]
             p(f'pole_placement.{j}.a', list(r.a), _desc(f'a1, a2, ... of the identified A(z^-1) of {j}'))
             p(f'pole_placement.{j}.b', list(r.b), _desc(f'b0, b1, ... of B(z^-1) of {j} (rad/V)'))
-            p(f'pole_placement.{j}.delay', int(r.delay), _desc(f'samples, delay of the model of {j}', 1, 20, integer=True))
+            p(f'pole_placement.{j}.delay', int(r.delay),
+              _desc(f'samples, delay of the model of {j}', 1, 20, integer=True))
         p('pole_placement.sample_time', d.model_dt_s, _desc('s, sample time the models were identified at', 1e-4, 1.0))
         p('pole_placement.pole_re', d.pole_re, _desc('real part of the closed-loop pole pair (z-plane)', -0.999, 0.999))
         p('pole_placement.pole_im', d.pole_im, _desc('imaginary part of the closed-loop pole pair', 0.0, 0.999))
         p('pole_placement.integral', d.integral, _desc('integral action (steady-state error under gravity)'))
-        p('pole_placement.antiwindup', d.antiwindup, _desc('anti-windup form of RST (state driven by the saturated output)'))
+        p('pole_placement.antiwindup', d.antiwindup,
+          _desc('anti-windup form of RST (state driven by the saturated output)'))
         p('demand_filter_hz', d.demand_filter_hz, _desc('Hz, cut-off of the demand filter H (0 disables)', 0.0, 49.0))
         p('demand_filter_order', d.demand_filter_order, _desc('order of H: 1 (paper) or 2', 1, 2, integer=True))
         self.dt = 1.0 / self.get_parameter('rate_hz').value

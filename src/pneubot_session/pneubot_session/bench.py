@@ -1577,9 +1577,10 @@ def exp_endurance(bench):
         exp.notes.append('Quick run: the recorded sessions are left out; the stop latency comes from experiment 6\'s '
                          'realtime graph.')
     else:
-        exp.notes.append(f'The endurance spec asks for 10-minute sessions at 100 and 250 Hz inside a 10-minute benchmark: the '
-                         f'two cannot both hold. The full run records {bench.endurance_s:g} s of simulated time per '
-                         f'rate (--endurance-s 600 runs the 10-minute sessions, far over the budget).')
+        exp.notes.append(f'The endurance spec asks for 10-minute sessions at 100 and 250 Hz inside a 10-minute '
+                         f'benchmark: the two cannot both hold. The full run records {bench.endurance_s:g} s of '
+                         f'simulated time per rate (--endurance-s 600 runs the 10-minute sessions, far over the '
+                         f'budget).')
     exp.notes.append('Sessions: sim (lockstep), servo, admittance, trajectory, recorder (use_sim_time), the recorder '
                      'stopped through /recorder/stop; counts: received and written from its session.yaml, read back '
                      'message by message from the complete splits with rosbags.')
