@@ -421,6 +421,7 @@ def test_trajectory_node_refuses_a_bad_file_and_plays_from_the_current_end_point
         assert watcher.wait_for_nodes({'pneubot_trajectory'}, 15.0) == set()
         watcher.spin_for(0.5)
         assert refs == []                                   # idle: nothing published
+        state.header.stamp = watcher.node.get_clock().now().to_msg()   # fresh by its stamp, as the node's are
         pub.publish(state)
         watcher.spin_for(0.2)
         ok, message = watcher.trigger('therapy/start')
