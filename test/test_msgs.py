@@ -27,7 +27,7 @@ def test_safety_status_constants_and_round_trip():
     assert (back.state, back.reason, back.source) == (2, 'joint demand stale', 'sim')
 
 
-@pytest.mark.parametrize('name', ['ValveState', 'ServoState', 'AdmittanceState'])
+@pytest.mark.parametrize('name', ['ValveState', 'ServoState', 'AdmittanceState', 'AssistState'])
 def test_state_messages_round_trip(name):
     import pneubot_msgs.msg as msgs
     cls = getattr(msgs, name)
@@ -43,6 +43,12 @@ def test_state_messages_round_trip(name):
         m.controller = cls.CONTROLLER_POLE_PLACEMENT
         m.demand = [-1.55]
         m.output = [math.pi]
+    elif name == 'AssistState':
+        m.enabled = True
+        m.stiffness = [55.5, 50.0]
+        m.error = [0.010, 0.001]
+        m.movement_count = 7
+        m.reason = 'movement 7: x error 10.0 mm > deadband 3 mm: K 50 -> 55.5 N/m'
     else:
         m.stiffness = [50.0, 170.0]
         m.offset.y = 0.05

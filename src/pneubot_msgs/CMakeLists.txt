@@ -12,6 +12,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ServoState.msg"
   "msg/AdmittanceState.msg"
   "msg/SafetyStatus.msg"
+  "msg/AssistState.msg"
   DEPENDENCIES std_msgs geometry_msgs
 )
 
