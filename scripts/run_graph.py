@@ -4,6 +4,7 @@
     ./pneubot up                    simulator, servo, admittance, trajectory
     ./pneubot up --hardware         the driver in place of the simulator
     ./pneubot up --record           also the recorder
+    ./pneubot up --assist           also pneubot_assist, enabled (assistance as needed)
     ./pneubot up --nodes sim,servo  a chosen set
     ./pneubot up --lockstep         the simulator in lockstep, every node on /clock
     ./pneubot up --namespace left   the whole graph under /left (several robots, one network)
@@ -32,6 +33,7 @@ NODES = {
     'admittance': ('run_admittance.py', 'pneubot_admittance'),
     'trajectory': ('run_trajectory.py', 'pneubot_trajectory'),
     'recorder': ('run_recorder.py', 'pneubot_recorder'),
+    'assist': ('run_assist.py', 'pneubot_assist'),
 }
 DEFAULT = ['sim', 'servo', 'admittance', 'trajectory']
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -41,6 +43,8 @@ def parse(argv):
     p = argparse.ArgumentParser(prog='pneubot up', description=__doc__.split('\n')[0])
     p.add_argument('--hardware', action='store_true', help='the driver in place of the simulator')
     p.add_argument('--record', action='store_true', help='also run the recorder')
+    p.add_argument('--assist', action='store_true',
+                   help='also run pneubot_assist with enabled:=true (K adapted once per movement)')
     p.add_argument('--nodes', help='comma-separated subset of: ' + ', '.join(NODES))
     p.add_argument('--lockstep', action='store_true', help='simulator in lockstep (use_sim_time)')
     p.add_argument('--no-reset', action='store_true', help='leave the safety latch as it starts')
@@ -70,6 +74,8 @@ def choose(args):
             names[0] = 'driver'
         if args.record:
             names.append('recorder')
+        if args.assist:
+            names.append('assist')
     missing = [n for n in names if not os.path.isfile(os.path.join(HERE, NODES[n][0]))]
     if missing:
         raise SystemExit(f'pneubot up: the {", ".join(missing)} node(s) are not built yet '
@@ -113,6 +119,8 @@ def main(argv=None):
                 # The lifecycle driver configures and activates itself once started (autostart);
                 # until active it writes only the safe state to the valves.
                 node_args = ['--ros-args', '-p', 'autostart:=true'] + node_args
+            if n == 'assist' and args.assist:
+                node_args = ['--ros-args', '-p', 'enabled:=true'] + node_args
             if args.lockstep:
                 node_args = ['--ros-args', '-p', 'use_sim_time:=true'] + node_args
                 if n == 'sim':

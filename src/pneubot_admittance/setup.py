@@ -21,6 +21,7 @@ setup(
         'console_scripts': [
             'admittance_node = pneubot_admittance.admittance_node:main',
             'trajectory_node = pneubot_admittance.trajectory_node:main',
+            'assist_node = pneubot_admittance.assist_node:main',
         ],
     },
 )
