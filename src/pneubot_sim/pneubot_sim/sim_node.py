@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 import yaml
-from geometry_msgs.msg import WrenchStamped
+from geometry_msgs.msg import PointStamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -35,8 +35,8 @@ from pneubot_driver.estimate import VelocityEstimator
 from pneubot_driver.round_trip import RoundTrip
 from pneubot_driver.safety import (SafetyConfig, SafetyInputs, SafetyState, SafetySupervisor,
                                    make_float_voltage, samples_fresh)
-from pneubot_msgs.msg import SafetyStatus, ValveCommand, ValveState
-from pneubot_sim.patient import Patient, PatientConfig
+from pneubot_msgs.msg import AssistState, SafetyStatus, ValveCommand, ValveState
+from pneubot_sim.patient import TRACKING_KINDS, Patient, PatientConfig
 from pneubot_sim.plant import Plant, SimConfigError, load_plant_config
 
 VELOCITY_GAIN = 0.3     # per sample, low-pass gain of the velocity estimate (5.7 Hz at 100 Hz)
@@ -58,12 +58,26 @@ class SimNode(Node):
         p('crosstalk_enabled', True,
           _desc('force-sensor cross-talk from the moment at the sensor (the paper\'s main error source)',
                 read_only=True))
-        p('patient.kind', 'none', _desc('scripted patient force: none, constant, circle, steps', read_only=True))
+        p('patient.kind', 'none', _desc('patient: none, constant, circle, steps (scripted force); improving, '
+                                        'slacking, tiring (follow therapy/reference, pneubot_sim/patient.py)',
+                                        read_only=True))
         p('patient.amplitude_n', 8.0, _desc('N, amplitude of the circular push', 0.0, 100.0, read_only=True))
         p('patient.frequency_hz', 0.5, _desc('Hz, frequency of the circular push', 0.0, 20.0, read_only=True))
         p('patient.force_x_n', 0.0, _desc('N, constant force along task x', -100.0, 100.0, read_only=True))
         p('patient.force_y_n', 0.0, _desc('N, constant force along task y', -100.0, 100.0, read_only=True))
         p('patient.start_s', 0.0, _desc('s, simulated time the scripted force starts', 0.0, 1e6, read_only=True))
+        for name, value, text, lo, hi in (
+                ('damping_n_s_per_m', 20.0, "N·s/m, the tracking patient arm's viscous resistance", 0.0, 1000.0),
+                ('track_stiffness_n_per_m', 300.0, 'N/m, its pull toward the reference at full effort', 0.0, 5000.0),
+                ('effort_start', -1.0, 'effort a_0 in [0, 1]; -1: the kind\'s default', -1.0, 1.0),
+                ('effort_end', -1.0, 'effort a_1 in [0, 1]; -1: the kind\'s default', -1.0, 1.0),
+                ('effort_time_s', -1.0, 's, effort time constant tau; -1: the kind\'s default', -1.0, 1e6),
+                ('session_s', 120.0, 's, improving: practice per earlier session', 0.0, 1e6),
+                ('slack_k_full_n_per_m', 60.0, 'N/m, slacking: full effort at or below this K', 0.0, 500.0),
+                ('slack_k_none_n_per_m', 150.0, 'N/m, slacking: no effort from this K on', 0.0, 500.0)):
+            p(f'patient.{name}', value, _desc(text, lo, hi, read_only=True))
+        p('patient.session', 0, _desc('improving: sessions of practice before this one', 0, 100000,
+                                      read_only=True, integer=True))
         p('inject_sensor_gap_s', 0.0, _desc('s, set to silence the sensors for this long (fault injection)', 0.0, 60.0))
         p('inject_cycle_delay_s', 0.0, _desc('s, realtime only: each control cycle takes this much longer (fault '
                                              'injection: above half a period every cycle is late); 0 = off', 0.0, 0.5))
@@ -97,7 +111,14 @@ class SimNode(Node):
         self.patient = Patient(PatientConfig(
             kind=gp('patient.kind'), amplitude_n=gp('patient.amplitude_n'),
             frequency_hz=gp('patient.frequency_hz'),
-            force_xy_n=(gp('patient.force_x_n'), gp('patient.force_y_n')), start_s=gp('patient.start_s')))
+            force_xy_n=(gp('patient.force_x_n'), gp('patient.force_y_n')), start_s=gp('patient.start_s'),
+            damping_n_s_per_m=gp('patient.damping_n_s_per_m'),
+            track_stiffness_n_per_m=gp('patient.track_stiffness_n_per_m'),
+            **{n: (None if gp(f'patient.{n}') < 0 else gp(f'patient.{n}'))
+               for n in ('effort_start', 'effort_end', 'effort_time_s')},
+            session=gp('patient.session'), session_s=gp('patient.session_s'),
+            slack_k_full_n_per_m=gp('patient.slack_k_full_n_per_m'),
+            slack_k_none_n_per_m=gp('patient.slack_k_none_n_per_m')))
         self.dt = 1.0 / cfg.control_rate_hz
         self.lockstep = gp('clock_mode') == 'lockstep'
         if gp('clock_mode') not in ('realtime', 'lockstep'):
@@ -123,6 +144,14 @@ class SimNode(Node):
         self.sub_command = create_draining_subscription(self, ValveCommand, 'valve_command', self._on_command,
                                                         CONTROL_DEPTH)
         self.create_subscription(WrenchStamped, 'sim/patient_wrench', self._on_patient_wrench, CONTROL_DEPTH)
+        # A tracking patient follows the therapy reference, and the slacking one feels K (the assistance
+        # layer's latched state); the other patients need neither, so nothing is subscribed for them.
+        self.patient_reference = None      # (x, y) m, the newest therapy/reference
+        self.patient_stiffness = None      # (Kx, Ky) N/m, from assist/state
+        if gp('patient.kind') in TRACKING_KINDS:
+            self.create_subscription(PointStamped, 'therapy/reference', self._on_reference, CONTROL_DEPTH)
+        if gp('patient.kind') == 'slacking':
+            self.create_subscription(AssistState, 'assist/state', self._on_assist_state, latched_qos())
         # Messages built once and filled each cycle.
         self.msg_joints = JointState(name=list(JOINT_NAMES))
         self.msg_truth = JointState(name=list(JOINT_NAMES))
@@ -209,7 +238,8 @@ class SimNode(Node):
 
     def _cycle(self, now, late=False):
         # 1. the last period, with the output the safety module chose for it
-        f_task = self.patient.force(self.plant.t, self.plant.end_point(), self.plant.end_point_velocity())
+        f_task = self.patient.force(self.plant.t, self.plant.end_point(), self.plant.end_point_velocity(),
+                                    self.patient_reference, self.patient_stiffness)
         f_task = f_task + self.f_topic
         self.plant.step_control(self.u_hold, f_task if f_task.any() else None)
         if self.lockstep:
@@ -331,6 +361,14 @@ class SimNode(Node):
         if self.lockstep and self.pending_stamp == (msg.header.stamp.sec, msg.header.stamp.nanosec):
             self.pending_stamp = None
             self._cycle(self.t_sim)
+
+    def _on_reference(self, msg):
+        if math.isfinite(msg.point.x) and math.isfinite(msg.point.y):
+            self.patient_reference = (msg.point.x, msg.point.y)
+
+    def _on_assist_state(self, msg):
+        if len(msg.stiffness) == 2 and all(math.isfinite(k) for k in msg.stiffness):
+            self.patient_stiffness = (msg.stiffness[0], msg.stiffness[1])
 
     def _on_patient_wrench(self, msg):
         f = np.array([msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z])

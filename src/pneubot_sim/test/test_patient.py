@@ -138,3 +138,79 @@ def test_the_patient_is_deterministic():
     for t in np.linspace(0.0, 5.0, 37):
         xy, v = np.array([-0.1 + 0.01 * math.sin(t), 0.45]), np.array([0.01, 0.0])
         assert np.array_equal(a.force(t, xy, v), b.force(t, xy, v))
+
+
+# --- the tracking patients (improving, slacking, tiring) ------------------------------------------
+
+def test_improving_effort_grows_with_practice_within_and_across_sessions():
+    """a = 1 - exp(-(session * session_s + t) / tau), tau = 60 s: 0 at the first start, 1 - 1/e
+    after 60 s; the next session (session_s 120 s) starts where two minutes of practice left it."""
+    first = Patient(PatientConfig(kind='improving'))
+    assert first.effort(0.0).tolist() == [0.0, 0.0]
+    assert first.effort(60.0)[0] == pytest.approx(1.0 - math.exp(-1.0), rel=1e-12)
+    efforts = [first.effort(t)[0] for t in range(0, 300, 10)]
+    assert np.all(np.diff(efforts) > 0.0) and efforts[-1] < 1.0
+    second = Patient(PatientConfig(kind='improving', session=1, session_s=120.0))
+    assert second.effort(0.0)[0] == pytest.approx(first.effort(120.0)[0], rel=1e-12)
+    assert second.effort(30.0)[0] > first.effort(30.0)[0]
+
+
+def test_tiring_effort_falls_within_a_session():
+    """a = exp(-t / tau), tau = 20 s: full effort at the start, 1/e after 20 s, under 0.01 after 100 s."""
+    patient = Patient(PatientConfig(kind='tiring'))
+    assert patient.effort(0.0).tolist() == [1.0, 1.0]
+    assert patient.effort(20.0)[1] == pytest.approx(math.exp(-1.0), rel=1e-12)
+    assert patient.effort(100.0)[1] < 0.01
+    custom = Patient(PatientConfig(kind='tiring', effort_start=0.8, effort_end=0.2, effort_time_s=5.0))
+    assert custom.effort(5.0)[0] == pytest.approx(0.2 + 0.6 * math.exp(-1.0), rel=1e-12)
+
+
+def test_slacking_effort_falls_as_the_robot_helps_per_axis():
+    """Full effort up to K = 60 N/m, none from 150 N/m, linear between (105 N/m: half); per axis;
+    K unknown counts as no help."""
+    patient = Patient(PatientConfig(kind='slacking'))
+    np.testing.assert_allclose(patient.effort(0.0, (50.0, 105.0)), [1.0, 0.5], rtol=1e-12)
+    np.testing.assert_allclose(patient.effort(0.0, (150.0, 300.0)), [0.0, 0.0])
+    assert patient.effort(0.0, None).tolist() == [1.0, 1.0]
+
+
+def test_tracking_force_is_arm_resistance_plus_effort_times_pull():
+    """F = -b v + a k_t (r - p): b = 20 N·s/m, k_t = 300 N/m. No reference: resistance only. The
+    session time counts from the first reference: a tiring patient seen first at t = 50 s is at
+    full effort then, at 1/e twenty seconds later."""
+    patient = Patient(PatientConfig(kind='tiring'))
+    v = np.array([0.0, 0.1])
+    np.testing.assert_allclose(patient.force(50.0, np.zeros(2), v), [0.0, -2.0, 0.0])
+    p, r = np.array([0.0, 0.45]), np.array([0.01, 0.46])
+    np.testing.assert_allclose(patient.force(50.0, p, v, r), [3.0, 1.0, 0.0], atol=1e-12)
+    f = patient.force(70.0, p, np.zeros(2), r)
+    np.testing.assert_allclose(f[:2], 300.0 * 0.01 * math.exp(-1.0), rtol=1e-12)
+
+
+@pytest.mark.parametrize('effort, k', [(0.0, 50.0), (0.0, 200.0), (1.0, 50.0)])
+def test_tracking_error_of_a_ramp_is_b_v_over_k_plus_effort_k_t(effort, k):
+    """Physics: on the admittance C x' + K x = F with p = r + x and F = -b p' - a k_t x, a ramp
+    r' = v settles at x = -b v / (K + a k_t): 0.1 m/s with b = 20 N·s/m gives 40 mm at K = 50 N/m,
+    10 mm at 200 N/m, 5.7 mm with full effort at 50 N/m (k_t = 300 N/m). Effort and K both help."""
+    patient = Patient(PatientConfig(kind='tiring', effort_start=effort, effort_end=effort))
+    c_n_s_per_m, dt, v = 50.0, 0.001, 0.1
+    x = x_prev = 0.0
+    for i in range(20000):
+        t = i * dt
+        r = np.array([0.0, v * t])
+        p = r + np.array([0.0, x])
+        pd = np.array([0.0, v + (x - x_prev) / dt])
+        f = patient.force(t, p, pd, r)[1]
+        x_prev, x = x, x + dt * (f - k * x) / c_n_s_per_m
+    assert x == pytest.approx(-20.0 * v / (k + effort * 300.0), rel=0.01)
+
+
+@pytest.mark.parametrize('kwargs, text', [
+    ({'kind': 'tiring', 'effort_start': 1.5}, 'patient effort_start = 1.5'),
+    ({'kind': 'improving', 'effort_time_s': 0.0}, 'patient effort_time_s = 0.0 s'),
+    ({'kind': 'slacking', 'slack_k_full_n_per_m': 200.0}, 'must be above slack_k_full_n_per_m'),
+    ({'kind': 'tiring', 'damping_n_s_per_m': -1.0}, 'patient damping_n_s_per_m = -1.0'),
+])
+def test_tracking_patient_refusals_name_the_field(kwargs, text):
+    with pytest.raises(SimConfigError, match=text):
+        Patient(PatientConfig(**kwargs))
