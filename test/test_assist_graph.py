@@ -1,0 +1,99 @@
+"""Graph test of assistance as needed: sim + servo + admittance + trajectory + assist, in lockstep.
+
+A tiring simulated patient (pneubot_sim/patient.py: full effort at the therapy's start, falling
+with a 6 s time constant) plays extend_retract.yaml twice (four 0.2 m movements along y, one
+every 5 s). pneubot_assist, enabled with the shipped f, g and deadband, updates K once per movement
+through the admittance's parameter service: K stays in [50, 300] N/m, the y stiffness rises as the
+patient tires (its tracking error grows), and a manual stiffness.x set through a parameter client
+after the second movement wins: the next update starts from it.
+"""
+import re
+
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from pneubot_msgs.msg import AdmittanceState, AssistState, ValveCommand
+from pneubot_session.graph import GraphWatcher
+from pneubot_session.launcher import runner_command
+from test_admittance_graph import _set_double
+
+SIM_TIME = ['-p', 'use_sim_time:=true']
+K_MIN, K_MAX = 50.0, 300.0          # N/m, config/assist.yaml
+UPDATE = re.compile(r'^movement (\d+): x error ([\d.]+) mm [<>=]+ deadband 3 mm: K ([\d.]+) -> ([\d.]+) N/m; '
+                    r'y error ([\d.]+) mm [<>=]+ deadband 3 mm: K ([\d.]+) -> ([\d.]+) N/m')
+
+
+def test_assistance_adapts_k_once_per_movement_and_a_manual_change_wins(launcher, ros_context):
+    launcher.start('sim', runner_command('run_sim.py', '--ros-args', '-p', 'clock_mode:=lockstep',
+                                         '-p', 'crosstalk_enabled:=false', '-p', 'patient.kind:=tiring',
+                                         '-p', 'patient.effort_time_s:=6.0'))
+    launcher.start('servo', runner_command('run_servo.py', '--ros-args', *SIM_TIME))
+    launcher.start('admittance', runner_command('run_admittance.py', '--ros-args', *SIM_TIME))
+    launcher.start('trajectory', runner_command('run_trajectory.py', '--ros-args', *SIM_TIME,
+                                                '-p', 'repetitions:=2'))
+    launcher.start('assist', runner_command('run_assist.py', '--ros-args', *SIM_TIME, '-p', 'enabled:=true'))
+    w = GraphWatcher('test_assist_graph', context=ros_context)
+    states, stiffness = [], []
+    w.node.create_subscription(AssistState, 'assist/state', states.append,
+                               QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                                          durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    w.node.create_subscription(AdmittanceState, 'admittance/state',
+                               lambda m: stiffness.append(tuple(m.stiffness)), 100)
+
+    def updates():
+        return [m for m in states if m.reason.startswith('movement ')]
+
+    try:
+        names = {'pneubot_sim', 'pneubot_servo', 'pneubot_admittance', 'pneubot_trajectory', 'pneubot_assist'}
+        assert w.wait_for_nodes(names, 30.0) == set()
+        assert w.wait_for_message(ValveCommand, 'valve_command', 15.0) is not None
+        on_time, why = w.wait_chain_on_time(1.0, 60.0)
+        assert on_time, why
+        ok, msg = w.trigger('safety/reset')
+        assert ok, msg
+        assert w.spin_until(lambda: len(stiffness) > 50, 60.0)
+        ok, msg = w.trigger('admittance/tare')
+        assert ok, msg
+        assert w.spin_until(lambda: any(m.reason.startswith('enabled: starting from') for m in states), 30.0), \
+            [m.reason for m in states]
+        ok, msg = w.trigger('therapy/start')
+        assert ok, msg
+        assert w.spin_until(lambda: len(updates()) >= 2, 90.0), [m.reason for m in states]
+        res = _set_double(w, 'pneubot_admittance', 'stiffness.x', 120.0)
+        assert res.successful, res.reason
+        assert w.spin_until(lambda: any(m.reason.startswith('manual change of stiffness.x') for m in states), 20.0)
+        assert w.spin_until(lambda: len(updates()) >= 4, 90.0), [m.reason for m in states]
+        w.spin_for(0.5)
+    finally:
+        w.close()
+    reasons = [m.reason for m in states]
+    print('\n'.join(reasons))
+    rows = []
+    for m in updates():
+        match = UPDATE.match(m.reason)
+        assert match, m.reason
+        rows.append([float(v) for v in match.groups()])
+    # once per movement: movements 1, 2, 3, 4, each updated once, counted in the message
+    assert [int(r[0]) for r in rows] == [1, 2, 3, 4]
+    assert [m.movement_count for m in updates()] == [1, 2, 3, 4]
+    # within the bounds, always; every published K and every K the admittance ran with
+    for m in states:
+        if m.reason.startswith(('movement ', 'manual ', 'enabled: starting')):
+            assert all(K_MIN <= k <= K_MAX for k in m.stiffness), (m.stiffness, m.reason)
+    assert all(K_MIN <= k <= K_MAX for s in stiffness[-100:] for k in s)
+    # each update follows the law from the K before it: K_next = clip(0.97 K + 1000 max(0, e - 3 mm))
+    for r in rows:
+        for e_mm, k0, k1 in ((r[1], r[2], r[3]), (r[4], r[5], r[6])):
+            expected = min(K_MAX, max(K_MIN, 0.97 * k0 + 1000.0 * max(0.0, e_mm - 3.0) * 1e-3))
+            assert abs(k1 - expected) < 0.15, r        # the reason rounds e to 0.1 mm, K to 0.1 N/m
+    # the right way for a tiring patient: its y error grows, and K_y with it
+    y_err = [r[4] for r in rows]
+    assert y_err[-1] > y_err[0] + 3.0, y_err
+    assert rows[-1][6] > rows[0][5] + 10.0, rows
+    assert rows[-1][6] > rows[-1][5]
+    # the manual stiffness.x = 120 N/m came after movement 2: movement 3 starts from it
+    manual = next(i for i, m in enumerate(states) if m.reason.startswith('manual change of stiffness.x'))
+    assert 'to 120 N/m: the adaptation restarts from 120' in states[manual].reason
+    after = [UPDATE.match(m.reason) for m in states[manual:] if UPDATE.match(m.reason)]
+    assert int(after[0].group(1)) == 3 and float(after[0].group(3)) == 120.0
+    # what the admittance runs with is what the assistance last asked for
+    assert stiffness[-1] == tuple(updates()[-1].stiffness)
