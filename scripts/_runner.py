@@ -7,7 +7,7 @@ unchanged) overrides them, as with `ros2 run`.
 
 Before `--ros-args` a runner takes the runtime switches of docs/design.md, "Runtime":
 
-    --rt                 SCHED_FIFO at the control priority (pneubot_description.realtime)
+    --rt                 SCHED_FIFO at the control priority (pneubot_common.realtime)
     --rt-priority N      SCHED_FIFO at priority N (1-99); 0 = normal scheduling
     --no-rt              normal scheduling
     --executor KIND      events (rclpy's C++ EventsExecutor, the default) or default
@@ -35,8 +35,8 @@ def config_file(name):
 
 def runtime_switches(args, control=False):
     """Strip the runtime switches from ``args`` (before --ros-args) into the environment run_node reads."""
-    from pneubot_description.node_support import ENV_EXECUTOR, ENV_RT, ENV_RT_PRIORITY, EXECUTORS
-    from pneubot_description.realtime import CONTROL_PRIORITY
+    from pneubot_common.node_support import ENV_EXECUTOR, ENV_RT, ENV_RT_PRIORITY, EXECUTORS
+    from pneubot_common.realtime import CONTROL_PRIORITY
     wanted = bool(control) and os.environ.get(ENV_RT, '0') == '1'
     level = CONTROL_PRIORITY if control is True else int(control or 0)
     os.environ[ENV_RT_PRIORITY] = str(level) if wanted else '0'
@@ -77,7 +77,7 @@ def run(module, params=(), control=False):
     ``control``: True for a control process (the control priority under PNEUBOT_RT=1), a number
     for another SCHED_FIFO priority under PNEUBOT_RT=1 (the recorder's), False for none.
     """
-    from pneubot_description.node_support import use_graph_environment
+    from pneubot_common.node_support import use_graph_environment
     use_graph_environment(config_file('fastdds_loopback.xml'))     # before rclpy starts (docs/design.md)
     user_args = runtime_switches(sys.argv[1:], control)
     argv = [sys.argv[0]]

@@ -14,7 +14,7 @@ Runs until Ctrl-C or SIGTERM, then stops every node within 2 s. Reports the name
 and exit code of any node that dies; the others keep running (docs/design.md).
 
 The control processes (sim or driver, servo, admittance) run at SCHED_FIFO priority
-(pneubot_description.realtime) unless --no-rt; the safety latch is reset once every node
+(pneubot_common.realtime) unless --no-rt; the safety latch is reset once every node
 joined and the chain sample -> demand -> command has been on time for 1 s.
 """
 import argparse

@@ -9,5 +9,5 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from _runner import run  # noqa: E402
 
 if __name__ == '__main__':
-    from pneubot_description.realtime import RECORDER_PRIORITY   # above normal processes, below control
+    from pneubot_common.realtime import RECORDER_PRIORITY   # above normal processes, below control
     sys.exit(run('pneubot_session.recorder_node', params=('recorder.yaml',), control=RECORDER_PRIORITY))

@@ -19,7 +19,7 @@ def _domain_id():
 @pytest.fixture
 def ros_env(monkeypatch):
     """An isolated ROS environment: own ROS_DOMAIN_ID, the project's loopback-only DDS profile."""
-    from pneubot_description.node_support import graph_environment
+    from pneubot_common.node_support import graph_environment
     env = {'ROS_DOMAIN_ID': str(_domain_id()), 'PYTHONUNBUFFERED': '1', 'RCUTILS_LOGGING_BUFFERED_STREAM': '0',
            **graph_environment({}, os.path.join(ROOT, 'config', 'fastdds_loopback.xml'))}
     for k, v in env.items():

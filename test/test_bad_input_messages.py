@@ -31,7 +31,7 @@ from hypothesis import strategies as st
 from sensor_msgs.msg import JointState
 
 from pneubot_description.model import JOINT_NAMES, RobotModel
-from pneubot_driver.safety import SafetyState
+from pneubot_common.safety import SafetyState
 from pneubot_msgs.msg import ValveCommand
 from faults_helpers import InProcessGraph, inprocess_rclpy
 

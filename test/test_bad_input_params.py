@@ -32,7 +32,7 @@ from hypothesis import strategies as st
 from rclpy.parameter import Parameter
 
 from pneubot_description.model import RobotModel
-from pneubot_driver.safety import SafetyState
+from pneubot_common.safety import SafetyState
 from faults_helpers import DT, InProcessGraph, inprocess_rclpy
 
 EXAMPLES = 1000

@@ -15,7 +15,7 @@ import time
 
 import pytest
 
-from pneubot_description.realtime import CONTROL_PRIORITY, thread_policies
+from pneubot_common.realtime import CONTROL_PRIORITY, thread_policies
 from pneubot_msgs.msg import SafetyStatus, ValveState
 from pneubot_session.graph import LATCHED, GraphWatcher
 from pneubot_session.launcher import runner_command

@@ -3,7 +3,7 @@
 <package format="3">
   <name>pneubot_description</name>
   <version>0.2.0</version>
-  <description>The pneubot robot model: URDF, kinematics, Jacobian, gravity torque, cylinder linkage and torque per volt (pinocchio, ROS-free); and node_support, the glue the node packages share (its only ROS-side module).</description>
+  <description>The pneubot robot model: URDF, kinematics, Jacobian, gravity torque, cylinder linkage and torque per volt (pinocchio, ROS-free, no rclpy); installs urdf/ and config/.</description>
   <maintainer email="team@pneubot.org">pneubot team</maintainer>
   <license>Apache-2.0</license>
 
@@ -11,10 +11,6 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>pinocchio</exec_depend>
-  <!-- node_support only (imported inside its functions: the model needs none of them) -->
-  <exec_depend>rclpy</exec_depend>
-  <exec_depend>rcl_interfaces</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -19,6 +19,7 @@
   <exec_depend>python3-pymodbus</exec_depend>
   <exec_depend>pneubot_msgs</exec_depend>
   <exec_depend>pneubot_description</exec_depend>
+  <exec_depend>pneubot_common</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 

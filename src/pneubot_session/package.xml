@@ -15,6 +15,7 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>pneubot_msgs</exec_depend>
   <exec_depend>pneubot_description</exec_depend>
+  <exec_depend>pneubot_common</exec_depend>
   <exec_depend>pneubot_sim</exec_depend>
   <exec_depend>pneubot_control</exec_depend>
   <exec_depend>pneubot_admittance</exec_depend>

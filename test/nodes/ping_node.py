@@ -28,5 +28,5 @@ class Pong(Node):
 def main(argv=None):
     argv = sys.argv if argv is None else argv
     role = argv[1] if len(argv) > 1 and not argv[1].startswith('-') else 'ping'
-    from pneubot_description.node_support import run_node
+    from pneubot_common.node_support import run_node
     return run_node(Ping if role == 'ping' else Pong, args=argv, name=f'test_{role}', config_errors=())

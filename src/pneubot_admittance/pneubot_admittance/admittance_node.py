@@ -30,7 +30,7 @@ from pneubot_admittance.errors import AdmittanceConfigError, AdmittanceInputErro
 from pneubot_admittance.impedance import AXES, DEFAULT_MAX_POLE_HZ, MINIMUM_USABLE, PARAMETER_SPECS, AxisImpedance
 from pneubot_description.errors import ModelConfigError, UnreachableError
 from pneubot_description.model import JOINT_NAMES, RobotModel
-from pneubot_description.node_support import (CONTROL_DEPTH, create_draining_subscription, drain, latched_qos,
+from pneubot_common.node_support import (CONTROL_DEPTH, create_draining_subscription, drain, latched_qos,
                                               parameter_descriptor as _desc, run_node, sample_depth,
                                               stamp_to_ns as _stamp_ns)
 from pneubot_msgs.msg import AdmittanceState, SafetyStatus

@@ -30,7 +30,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_parameter_event
 from pneubot_admittance.assist import AssistConfig, AssistConfigError, AssistLaw
 from pneubot_admittance.impedance import AXES, STIFFNESS_RANGE
 from pneubot_admittance.segmenter import MovementSegmenter, SegmenterConfig, SegmenterConfigError
-from pneubot_description.node_support import (drain, latched_qos, parameter_descriptor as _desc, run_node,
+from pneubot_common.node_support import (drain, latched_qos, parameter_descriptor as _desc, run_node,
                                               steady_clock, stamp_to_seconds)
 from pneubot_msgs.msg import AdmittanceState, AssistState
 

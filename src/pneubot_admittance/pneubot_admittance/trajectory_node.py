@@ -35,7 +35,7 @@ from pneubot_admittance.mapping import TaskMapping
 from pneubot_admittance.trajectory import Trajectory, TrajectoryPlayer, load_trajectory
 from pneubot_description.errors import ModelConfigError
 from pneubot_description.model import JOINT_NAMES, RobotModel
-from pneubot_description.node_support import (CONTROL_DEPTH, drain, latched_qos, parameter_descriptor, run_node,
+from pneubot_common.node_support import (CONTROL_DEPTH, drain, latched_qos, parameter_descriptor, run_node,
                                               sample_depth, stamp_from_ns, stamp_to_ns, stamp_to_seconds)
 from pneubot_description.paths import resource_path
 from pneubot_msgs.msg import AdmittanceState, SafetyStatus

@@ -36,7 +36,7 @@ def servo_samples(path, joint):
     """(t_s, u_des_v, theta_rad) arrays of ``joint`` from /servo/state, in stamp order."""
     from rosbags.highlevel import AnyReader
 
-    from pneubot_description.node_support import stamp_to_seconds
+    from pneubot_common.node_support import stamp_to_seconds
     t, u, y = [], [], []
     try:
         with AnyReader([__import__('pathlib').Path(p) for p in bag_paths(path)]) as reader:

@@ -40,7 +40,7 @@ from pneubot_control.linearise import Lineariser
 from pneubot_control.pid import Pid, PidGains
 from pneubot_control.rst import RstController, design_rst
 from pneubot_control.selftune import AdaptiveRst, SelfTuneConfig
-from pneubot_driver.estimate import VelocityEstimator
+from pneubot_common.estimate import VelocityEstimator
 
 __all__ = ['RstSpec', 'ServoConfig', 'ServoStep', 'Servo', 'CONTROLLERS', 'Demand', 'DemandMatcher']
 

@@ -26,7 +26,7 @@ from pneubot_control.errors import ControlConfigError
 from pneubot_control.pid import PidGains
 from pneubot_control.servo import CONTROLLERS, Demand, DemandMatcher, RstSpec, Servo, ServoConfig
 from pneubot_description.model import JOINT_NAMES, RobotModel
-from pneubot_description.node_support import (CONTROL_DEPTH, create_draining_subscription, drain, latched_qos,
+from pneubot_common.node_support import (CONTROL_DEPTH, create_draining_subscription, drain, latched_qos,
                                               parameter_descriptor as _desc, run_node, sample_depth,
                                               stamp_to_seconds as _seconds)
 from pneubot_msgs.msg import SafetyStatus, ServoState, ValveCommand

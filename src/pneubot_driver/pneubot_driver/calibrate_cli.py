@@ -37,6 +37,7 @@ import yaml
 from pneubot_driver.backend import BackendError
 from pneubot_driver.calibration import fit_force_matrix, fit_joint
 from pneubot_driver.driver_config import NODE_NAME, DriverConfig, load_params_file
+from pneubot_common.errors import ConfigError
 from pneubot_driver.errors import DriverConfigError
 
 __all__ = ['main', 'Session']
@@ -241,7 +242,7 @@ def main(argv=None, ask: Callable[[str], str] = input,
         session = Session(cfg, _backend(cfg), ask=ask, say=say,
                           samples=max(1, args.samples), sleep=sleep or time.sleep)
         section = session.run(args.what, names)
-    except (DriverConfigError, BackendError, OSError) as exc:
+    except (ConfigError, BackendError, OSError) as exc:
         say(f'pneubot calibrate: {exc}')
         return 1
     except (KeyboardInterrupt, EOFError):

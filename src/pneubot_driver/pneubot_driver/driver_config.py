@@ -28,10 +28,11 @@ import numpy as np
 import yaml
 
 from pneubot_driver.calibration import ForceCalibration, JointCalibration, JointCalibrations
+from pneubot_common.errors import ConfigError
 from pneubot_driver.errors import DriverConfigError
 from pneubot_driver.modbus_backend import DATA_TYPES, ModbusConfig, WatchdogConfig
 from pneubot_driver.rdt_backend import RdtConfig
-from pneubot_driver.safety import SafetyConfig
+from pneubot_common.safety import SafetyConfig
 from pneubot_driver.valve_mapping import ValveMapping, ValvePair
 
 __all__ = ['ParamSpec', 'parameter_specs', 'check_value', 'DriverConfig',
@@ -261,7 +262,7 @@ def load_safety_file(path: str = '') -> SafetyConfig:
                                 f'({exc})') from None
     try:
         return SafetyConfig.from_dict(data)
-    except DriverConfigError as exc:
+    except ConfigError as exc:
         raise DriverConfigError(f'safety_config_file = {path!r}: {exc}') from None
 
 
@@ -413,7 +414,7 @@ class DriverConfig:
             setattr(safety, attr, v[name])
         try:
             safety.validate(n_joints=len(joints))
-        except DriverConfigError as exc:
+        except ConfigError as exc:
             raise DriverConfigError(f'{exc} (timeouts.*, limits.* or '
                                     'safety_config_file)') from None
 

@@ -14,7 +14,7 @@ Per cycle (:meth:`DriverCore.cycle`, called by the node's timer):
              \\quad a = 1 - e^{-2 \\pi f_c \\Delta t}
 
    and the end-point by forward kinematics (the robot model);
-3. let the :class:`~pneubot_driver.safety.SafetySupervisor` decide the
+3. let the :class:`~pneubot_common.safety.SafetySupervisor` decide the
    control voltage per joint (the command while OK, the ramp to and the
    tracking of the float state otherwise);
 4. map it onto the valve pairs
@@ -45,7 +45,7 @@ from pneubot_driver.backend import (AnalogBackend, BackendError, ForceBackend,
 from pneubot_driver.calibration import Tare
 from pneubot_driver.driver_config import DriverConfig
 from pneubot_driver.errors import DriverConfigError
-from pneubot_driver.safety import (CommandVerdict, SafetyInputs, SafetyOutput,
+from pneubot_common.safety import (CommandVerdict, SafetyInputs, SafetyOutput,
                                    SafetySupervisor, make_float_voltage, samples_fresh)
 
 __all__ = ['LoopStats', 'CycleResult', 'DriverCore']

@@ -37,7 +37,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from pneubot_description.node_support import CONTROL_DEPTH, latched_qos, run_node, sample_depth, steady_clock
+from pneubot_common.node_support import CONTROL_DEPTH, latched_qos, run_node, sample_depth, steady_clock
 from pneubot_msgs.msg import SafetyStatus, ValveCommand, ValveState
 
 from pneubot_driver.backend import BackendError
@@ -45,11 +45,12 @@ from pneubot_driver.driver_config import (DEFAULT_JOINTS, NODE_NAME, DriverConfi
                                           check_value, load_safety_file,
                                           parameter_specs)
 from pneubot_driver.driver_core import DriverCore
+from pneubot_common.errors import ConfigError
 from pneubot_driver.errors import DriverConfigError
 from pneubot_driver.loopback_backend import LoopbackBackend, Recording
 from pneubot_driver.modbus_backend import ModbusBackend
 from pneubot_driver.rdt_backend import RdtBackend
-from pneubot_driver.round_trip import RoundTrip
+from pneubot_common.round_trip import RoundTrip
 
 __all__ = ['DriverNode', 'main']
 
@@ -82,7 +83,7 @@ class DriverNode(LifecycleNode):
         safety_file = self._declare(by_name['safety_config_file'])
         try:
             safety = load_safety_file(safety_file or '')
-        except DriverConfigError as exc:
+        except ConfigError as exc:
             self._declare_errors['safety_config_file'] = str(exc)
             safety = None
         valid = isinstance(joints, list) and joints and \
@@ -142,7 +143,7 @@ class DriverNode(LifecycleNode):
             try:
                 check_value(spec, _plain(value))
                 text = f'{spec.name} = {value!r}: {exc}'
-            except DriverConfigError as bad:
+            except ConfigError as bad:
                 text = str(bad)
             self._declare_errors[spec.name] = text
             p = self.declare_parameter(spec.name, default, desc, ignore_override=True)
@@ -179,7 +180,7 @@ class DriverNode(LifecycleNode):
             cfg = DriverConfig.from_params(self._current_values())
             core = self._build_core(cfg)
             core.open()
-        except (DriverConfigError, BackendError) as exc:
+        except (ConfigError, BackendError) as exc:
             text = f'configure failed: {exc}'
             self.get_logger().error(text)
             self._publish_status(0, text, 'lifecycle')

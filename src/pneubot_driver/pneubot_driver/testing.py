@@ -523,7 +523,7 @@ def _serve_stand_in(fd: int) -> None:
     conn = Connection(fd)
     cls, args, kwargs, priority = conn.recv()
     if priority:
-        from pneubot_description.realtime import make_realtime
+        from pneubot_common.realtime import make_realtime
         make_realtime(priority, lock_memory=False)     # threads started below inherit it
     try:
         obj = cls(*args, **kwargs)

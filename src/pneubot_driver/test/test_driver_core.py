@@ -16,7 +16,7 @@ from pneubot_driver.driver_config import DriverConfig, load_params_file
 from pneubot_driver.driver_core import DriverCore
 from pneubot_driver.modbus_backend import ModbusBackend
 from pneubot_driver.rdt_backend import RdtBackend
-from pneubot_driver.safety import SafetyState
+from pneubot_common.safety import SafetyState
 from pneubot_driver.testing import IoModuleEmulator, RdtResponder
 
 ROOT = Path(__file__).resolve().parents[3]

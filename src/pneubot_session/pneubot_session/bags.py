@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pneubot_description.node_support import stamp_to_ns, stamp_to_seconds
+from pneubot_common.node_support import stamp_to_ns, stamp_to_seconds
 
 from .sessionmeta import SESSION_FILE, split_dirs
 

@@ -1846,7 +1846,7 @@ def main(argv=None):
         print(f'pneubot bench: {err}', file=sys.stderr)
         return 2
     os.environ['ROS_DOMAIN_ID'] = str(bench.domain_id)
-    from pneubot_description.node_support import use_graph_environment
+    from pneubot_common.node_support import use_graph_environment
     use_graph_environment()
     os.makedirs(bench.out, exist_ok=True)
     load_start = os.getloadavg()

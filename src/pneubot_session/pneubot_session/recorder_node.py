@@ -19,7 +19,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
-from pneubot_description.node_support import create_draining_subscription, drain, run_node, steady_clock
+from pneubot_common.node_support import create_draining_subscription, drain, run_node, steady_clock
 from pneubot_session.bags import GLOBAL_TOPICS     # recorded under a namespace too
 from pneubot_session.bagwriter import (
     STORAGES, BagWriterError, SessionWriter, TopicQos, TypeRegistry, match_offered_qos)

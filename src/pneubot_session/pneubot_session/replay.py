@@ -26,7 +26,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pneubot_description.node_support import stamp_from_ns
+from pneubot_common.node_support import stamp_from_ns
 
 from .bags import BagError, SessionReader, resolve_bag, stamp_to_ns
 

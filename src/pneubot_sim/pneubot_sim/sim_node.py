@@ -26,14 +26,14 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from pneubot_description.model import JOINT_NAMES, RobotModel
-from pneubot_description.node_support import (CONTROL_DEPTH, create_draining_subscription, drain, latched_qos,
+from pneubot_common.node_support import (CONTROL_DEPTH, create_draining_subscription, drain, latched_qos,
                                               parameter_descriptor as _desc, run_node, sample_depth,
                                               stamp_from_seconds as _stamp, stamp_to_ns,
                                               stamp_to_seconds as _seconds)
 from pneubot_description.paths import resource_path
-from pneubot_driver.estimate import VelocityEstimator
-from pneubot_driver.round_trip import RoundTrip
-from pneubot_driver.safety import (SafetyConfig, SafetyInputs, SafetyState, SafetySupervisor,
+from pneubot_common.estimate import VelocityEstimator
+from pneubot_common.round_trip import RoundTrip
+from pneubot_common.safety import (SafetyConfig, SafetyInputs, SafetyState, SafetySupervisor,
                                    make_float_voltage, samples_fresh)
 from pneubot_msgs.msg import AssistState, SafetyStatus, ValveCommand, ValveState
 from pneubot_sim.patient import TRACKING_KINDS, Patient, PatientConfig

@@ -31,7 +31,7 @@ import math
 
 import numpy as np
 
-from pneubot_driver.errors import DriverConfigError
+from pneubot_common.errors import SafetyConfigError
 
 __all__ = ['VelocityEstimator']
 
@@ -61,11 +61,11 @@ class VelocityEstimator:
     def __init__(self, dt_s, gain, n_joints):
         dt_s, gain = float(dt_s), float(gain)
         if not (math.isfinite(dt_s) and dt_s > 0.0):
-            raise DriverConfigError(f'velocity estimate dt_s = {dt_s} s: allowed a finite number > 0 s')
+            raise SafetyConfigError(f'velocity estimate dt_s = {dt_s} s: allowed a finite number > 0 s')
         if not (math.isfinite(gain) and 0.0 < gain <= 1.0):
-            raise DriverConfigError(f'velocity estimate gain = {gain}: allowed range (0, 1]')
+            raise SafetyConfigError(f'velocity estimate gain = {gain}: allowed range (0, 1]')
         if isinstance(n_joints, bool) or int(n_joints) != n_joints or n_joints < 1:
-            raise DriverConfigError(f'velocity estimate n_joints = {n_joints!r}: allowed an integer >= 1')
+            raise SafetyConfigError(f'velocity estimate n_joints = {n_joints!r}: allowed an integer >= 1')
         self.dt_s = dt_s
         self.gain = gain
         self.n_joints = int(n_joints)
@@ -79,9 +79,9 @@ class VelocityEstimator:
         """The estimator whose low-pass has the cut-off ``cutoff_hz`` (Hz, in (0, 1/(2 dt)))."""
         hz, dt = float(cutoff_hz), float(dt_s)
         if not (math.isfinite(dt) and dt > 0.0):
-            raise DriverConfigError(f'velocity estimate dt_s = {dt} s: allowed a finite number > 0 s')
+            raise SafetyConfigError(f'velocity estimate dt_s = {dt} s: allowed a finite number > 0 s')
         if not (math.isfinite(hz) and 0.0 < hz < 0.5 / dt):
-            raise DriverConfigError(f'velocity estimate cut-off = {hz} Hz: allowed (0, {0.5 / dt:g}) Hz '
+            raise SafetyConfigError(f'velocity estimate cut-off = {hz} Hz: allowed (0, {0.5 / dt:g}) Hz '
                                     '(below the Nyquist frequency)')
         return cls(dt, 1.0 - math.exp(-2.0 * math.pi * hz * dt), n_joints)
 

@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from pneubot_driver.round_trip import RoundTrip
+from pneubot_common.round_trip import RoundTrip
 
 MS = 1_000_000
 

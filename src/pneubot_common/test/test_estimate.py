@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from pneubot_driver.errors import DriverConfigError
-from pneubot_driver.estimate import VelocityEstimator
+from pneubot_common.errors import SafetyConfigError
+from pneubot_common.estimate import VelocityEstimator
 
 DT = 0.01
 
@@ -96,7 +96,7 @@ def test_reset_zeroes_the_estimate_and_takes_the_pose():
     (lambda: VelocityEstimator.from_cutoff(-1.0, DT, 3), 'cut-off = -1.0 Hz'),
 ])
 def test_bad_settings_are_refused(make, text):
-    with pytest.raises(DriverConfigError, match=text):
+    with pytest.raises(SafetyConfigError, match=text):
         make()
 
 

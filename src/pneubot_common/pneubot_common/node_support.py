@@ -305,7 +305,7 @@ def run_node(node_class, args=None, *, name, config_errors, log_fatal=False, on_
         # After the construction (model loads, controller designs: a second of CPU that must not
         # run ahead of a running graph's cycles), before the first cycle: every thread, the DDS
         # ones included; threads started later inherit it.
-        from pneubot_description.realtime import make_realtime
+        from pneubot_common.realtime import make_realtime
         realtime = make_realtime(priority)
         log = node.get_logger()
         (log.info if realtime.problem is None else log.warning)(realtime.line(name))

@@ -4,12 +4,12 @@ import sys
 
 import pytest
 
-from pneubot_description.node_support import (parameter_descriptor, stamp_from_ns, stamp_from_seconds,
+from pneubot_common.node_support import (parameter_descriptor, stamp_from_ns, stamp_from_seconds,
                                               stamp_to_ns, stamp_to_seconds)
 
 
 def test_importing_the_model_and_the_glue_loads_no_ros_module():
-    code = ('import sys, pneubot_description.model, pneubot_description.node_support; '
+    code = ('import sys, pneubot_description.model, pneubot_common.node_support; '
             'print(sorted(m for m in sys.modules if m.split(".")[0] in '
             '("rclpy", "rcl_interfaces", "builtin_interfaces")))')
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True)

@@ -8,8 +8,8 @@ seconds.
 import numpy as np
 import pytest
 
-from pneubot_driver.errors import DriverConfigError
-from pneubot_driver.safety import SafetyConfig, SafetyInputs, SafetyState, SafetySupervisor, make_float_voltage
+from pneubot_common.errors import SafetyConfigError
+from pneubot_common.safety import SafetyConfig, SafetyInputs, SafetyState, SafetySupervisor, make_float_voltage
 
 NAMES = ['joint1', 'joint2', 'joint3']
 DT = 0.01
@@ -118,5 +118,5 @@ def test_reset_refused_while_samples_go_unanswered():
 
 @pytest.mark.parametrize('period', [0.0, -0.01, float('nan'), 2.0])
 def test_the_period_is_checked(period):
-    with pytest.raises(DriverConfigError, match='period_s'):
+    with pytest.raises(SafetyConfigError, match='period_s'):
         SafetySupervisor(SafetyConfig(), NAMES, FLOAT, period_s=period)

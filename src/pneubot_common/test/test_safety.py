@@ -16,8 +16,8 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pneubot_driver.errors import DriverConfigError
-from pneubot_driver.safety import (
+from pneubot_common.errors import SafetyConfigError
+from pneubot_common.safety import (
     STAMP_SLACK_S,
     SafetyConfig,
     SafetyInputs,
@@ -634,7 +634,7 @@ def test_command_in_any_joint_order():
      ['workspace.x_max', '0.35', 'm', 'above workspace.x_min']),
 ])
 def test_config_validation_names_field_value_and_range(kwargs, expected):
-    with pytest.raises(DriverConfigError) as err:
+    with pytest.raises(SafetyConfigError) as err:
         SafetySupervisor(SafetyConfig(**kwargs), NAMES, FLOAT)
     for text in expected:
         assert text in str(err.value)
@@ -657,16 +657,16 @@ def test_config_from_dict_nested_and_flat():
     assert config.workspace == TaskWorkspace(y_max=0.7)
     assert config.late_cycles == 4
     assert config.per_joint('u_max', 3).tolist() == [10.0, 8.0, 6.0]
-    with pytest.raises(DriverConfigError, match=r'safety\.limits\.forse'):
+    with pytest.raises(SafetyConfigError, match=r'safety\.limits\.forse'):
         SafetyConfig.from_dict({'limits': {'forse': 40}})
-    with pytest.raises(DriverConfigError, match='given twice'):
+    with pytest.raises(SafetyConfigError, match='given twice'):
         SafetyConfig.from_dict({'limits': {'force': 40}, 'force_limit_n': 30})
-    with pytest.raises(DriverConfigError, match=r'limits\.force'):
+    with pytest.raises(SafetyConfigError, match=r'limits\.force'):
         SafetyConfig.from_dict({'safety': {'limits': {'force': 'high'}}})
 
 
 def test_bad_joint_names_rejected():
-    with pytest.raises(DriverConfigError, match='joint_names'):
+    with pytest.raises(SafetyConfigError, match='joint_names'):
         SafetySupervisor(SafetyConfig(), ['joint1', 'joint1', 'joint3'], FLOAT)
 
 
