@@ -296,7 +296,11 @@ def test_constant_force_settles_at_f_over_k_and_a_live_k_change_does_not_jump(ri
     assert x_after > 0.095
 
     # Stamp rule: every demand and state carries the stamp of the wrench it answers, one per sample.
-    answered = rig.sent[rig.first_answered:]
+    # From the first sample answered on (a warm-up sample sent while discovery was completing may
+    # be answered after the warm-up moved on: 2 of 5 runs), every one, in order, once.
+    first = min(rig.demands)
+    assert rig.sent.index(first) <= rig.first_answered
+    answered = rig.sent[rig.sent.index(first):]
     assert sorted(rig.demands) == answered and sorted(rig.states) == answered
 
     if rig.pub_clock is not None:
