@@ -4,8 +4,8 @@ import pytest
 from rclpy.serialization import serialize_message
 
 from pneubot_control.bagdata import BagDataError, servo_samples
-from pneubot_control.experiments import identify_joint
-from pneubot_control.identify_cli import main as identify_main
+from pneubot_bench.joint_experiments import identify_joint
+from pneubot_bench.identify_cli import main as identify_main
 from pneubot_control.sysid import fit_arx
 from pneubot_msgs.msg import ServoState
 from pneubot_session.bagwriter import SessionWriter, TopicQos

@@ -13,7 +13,6 @@
   <exec_depend>pneubot_msgs</exec_depend>
   <exec_depend>pneubot_description</exec_depend>
   <exec_depend>pneubot_common</exec_depend>
-  <exec_depend>pneubot_sim</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

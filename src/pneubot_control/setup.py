@@ -21,8 +21,6 @@ setup(
     entry_points={
         'console_scripts': [
             'servo_node = pneubot_control.servo_node:main',
-            'identify = pneubot_control.identify_cli:main',
-            'tune = pneubot_control.tune_cli:main',
         ],
     },
 )

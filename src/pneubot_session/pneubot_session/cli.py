@@ -8,7 +8,7 @@ progress, stops everything, and writes the session report of the recorded bag.
 
 ``record``, ``report``, ``replay``, ``recover``, ``impedance`` and ``status``
 are the session tools; ``progress`` is one patient's movement quality across
-sessions (progress.py); ``bench`` is in bench.py (bench/README.md).
+sessions (progress.py). ``bench`` is the pneubot_bench package's (bench/README.md).
 """
 from __future__ import annotations
 
@@ -414,13 +414,10 @@ COMMANDS = {'demo': demo, 'record': record, 'report': report, 'replay': replay, 
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
     if not argv:
-        print('usage: python -m pneubot_session.cli demo|record|report|replay|recover|impedance|status|progress|bench',
+        print('usage: python -m pneubot_session.cli demo|record|report|replay|recover|impedance|status|progress',
               file=sys.stderr)
         return 2
     cmd, rest = argv[0], argv[1:]
-    if cmd == 'bench':
-        from pneubot_session.bench import main as bench_main
-        return bench_main(rest)
     if cmd in COMMANDS:
         return COMMANDS[cmd](rest)
     if cmd in MISSING:

@@ -1,7 +1,7 @@
 """Experiments on the simulated joint, ROS-free: identification and step responses.
 
-These drive :mod:`pneubot_sim` through its batch API (docs/design.md: control
-depends on the sim for its identify and tune tools).
+These drive :mod:`pneubot_sim` through its batch API with the algorithms of
+:mod:`pneubot_control`; ``./pneubot identify``, ``./pneubot tune`` and the bench run them.
 
 * :func:`identify_joint` excites one joint in closed loop around a weak PI,
   as the paper did, with a PRBS added to the linearised input u_des, and fits

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import yaml
 
-from pneubot_control.experiments import step_response
+from pneubot_bench.joint_experiments import step_response
 from pneubot_control.pid import PidGains
 from pneubot_control.servo import RstSpec, Servo, ServoConfig
 from pneubot_description.model import RobotModel

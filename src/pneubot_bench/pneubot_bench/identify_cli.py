@@ -28,7 +28,7 @@ def main(argv=None):
         p.error(f'--hold {args.hold} samples: allowed 1 to 50')
     if not (1.0 <= args.duration <= 600.0):
         p.error(f'--duration {args.duration} s: allowed [1, 600]')
-    from pneubot_control.experiments import IdentifyResult, identify_joint
+    from pneubot_bench.joint_experiments import IdentifyResult, identify_joint
     if args.bag:
         from pneubot_control.bagdata import BagDataError, servo_samples
         from pneubot_control.sysid import fit_arx

@@ -31,7 +31,7 @@ The figures of merit:
   y = (theta - theta0) / step;
 * ISTE (rad^2 s^2): integral of t e(t)^2 dt (:func:`pneubot_control.tune.iste`);
 * rise time (s): 10-90 % of the step, crossings interpolated between samples
-  (:func:`pneubot_control.experiments.rise_time`; at 100 Hz a 20 ms rise is two
+  (:func:`pneubot_bench.joint_experiments.rise_time`; at 100 Hz a 20 ms rise is two
   samples, and the floors compare rise times to 10 %);
 * control chatter (V): RMS of the valve command above 10 Hz (4th-order
   Butterworth high-pass, zero phase, ``scipy.signal.sosfiltfilt``);
@@ -43,7 +43,7 @@ The figures of merit:
 
 Example
 -------
->>> from pneubot_session.bench import Check
+>>> from pneubot_bench.bench import Check
 >>> Check('worst error', 4.2, '<=', 5.0, 'mm').passed
 True
 """
@@ -356,7 +356,7 @@ def exp_linearising(bench):
     the +0.2 rad step (noise-free sim, kp bounded to 0.45 V/rad as ./pneubot tune
     does), then both steps run on the shipped sim (noise on).
     """
-    from pneubot_control.experiments import step_response
+    from pneubot_bench.joint_experiments import step_response
     from pneubot_control.pid import PidGains
     from pneubot_control.tune import tune_pid
 
@@ -442,7 +442,7 @@ def exp_linearising(bench):
 
 def exp_identification(bench):
     """Experiment 2: joint3 PRBS in closed loop, least-squares ARX (na 2, nb 1, delay 2)."""
-    from pneubot_control.experiments import identify_joint
+    from pneubot_bench.joint_experiments import identify_joint
 
     exp = Experiment(2, 'Section 4: identification (Eq. (1))')
     r = identify_joint('joint3', amplitude_v=0.04, duration_s=20.0, seed=bench.seed)
@@ -479,7 +479,7 @@ def _design_rise_s(rst_spec, poles, dt_s, step_n=200):
     """Rise time of the designed demand response t0 q^-d B / A_m (model, linear)."""
     from scipy.signal import lfilter
 
-    from pneubot_control.experiments import rise_time
+    from pneubot_bench.joint_experiments import rise_time
     am = np.real(np.poly([complex(poles[0], poles[1]), complex(poles[0], -poles[1])]))
     b = np.asarray(rst_spec.b, dtype=float)
     t0 = float(np.sum(am)) / float(np.sum(b))
@@ -496,7 +496,7 @@ def exp_demand_filter(bench):
     demand response (rise time, overshoot); the difference of the true angles is the
     position's response to the noise; the noisy run's valve command gives the chatter.
     """
-    from pneubot_control.experiments import rise_time, step_response
+    from pneubot_bench.joint_experiments import rise_time, step_response
 
     model = bench.model
     exp = Experiment(3, 'Section 4: demand filter H (Fig. 7)')
@@ -1022,7 +1022,7 @@ def _identify_at(bench, joint, rate_hz, model):
     The PRBS as for config/servo.yaml: joint3 white at 0.02 V, the others held three samples
     at 0.04 V.
     """
-    from pneubot_control.experiments import identify_joint
+    from pneubot_bench.joint_experiments import identify_joint
     hold, amp = (1, 0.02) if joint == 'joint3' else (3, 0.04)
     return identify_joint(joint, amplitude_v=amp, duration_s=20.0, seed=bench.seed, na=len(model.a),
                           nb=len(model.b), delay=int(model.delay), min_hold=hold,

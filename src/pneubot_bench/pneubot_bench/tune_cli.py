@@ -18,7 +18,7 @@ def main(argv=None):
         p.error(f'--step {args.step} rad: allowed 0.01 to 0.5 in magnitude')
     from tqdm import tqdm
 
-    from pneubot_control.experiments import step_response
+    from pneubot_bench.joint_experiments import step_response
     from pneubot_control.pid import PidGains
     from pneubot_control.servo import ServoConfig
     from pneubot_control.tune import tune_pid, write_gains_yaml

@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from pneubot_control.experiments import rise_time as rise_time_interp   # the bench's rise time
-from pneubot_session.bench import (
+from pneubot_bench.joint_experiments import rise_time as rise_time_interp   # the bench's rise time
+from pneubot_bench.bench import (
     Bench, BenchError, Check, Experiment, ImpedanceLoop, Row, exit_code, exp_identification, hf_rms,
     render_table)
 
@@ -91,7 +91,7 @@ def test_impedance_loop_renders_a_spring_under_a_constant_push(bench):
 
 
 def test_loop_stats_counts_skipped_unanswered_and_late_samples_and_ignores_jitter():
-    from pneubot_session.bench import loop_stats
+    from pneubot_bench.bench import loop_stats
     dt_ns = 10_000_000
     stamps = [k * dt_ns for k in range(200)]
     stamps[50] += 7_000_000                 # a late callback followed by an on-time one: jitter, not a skip
