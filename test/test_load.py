@@ -15,7 +15,7 @@ from pneubot_session.launcher import ROOT
 
 def test_the_recorded_graph_holds_under_cpu_hogs_and_tool_processes(ros_env, tmp_path):
     out = tmp_path / 'bench'
-    cmd = [sys.executable, '-m', 'pneubot_bench.bench', '--only', '9', '--load-s', '40',
+    cmd = [sys.executable, '-m', 'pneubot_bench.cli', '--only', '9', '--load-s', '40',
            '--out', str(out), '--domain-id', ros_env['ROS_DOMAIN_ID']]
     proc = subprocess.run(cmd, env=ros_env, cwd=ROOT, capture_output=True, text=True, timeout=600)
     tail = (proc.stdout + proc.stderr)[-3000:]

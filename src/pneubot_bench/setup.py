@@ -20,7 +20,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'bench = pneubot_bench.bench:main',
+            'bench = pneubot_bench.cli:main',
             'identify = pneubot_bench.identify_cli:main',
             'tune = pneubot_bench.tune_cli:main',
         ],

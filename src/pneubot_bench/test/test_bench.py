@@ -4,10 +4,12 @@ import math
 import numpy as np
 import pytest
 
+from pneubot_bench.context import Bench
 from pneubot_bench.joint_experiments import rise_time as rise_time_interp   # the bench's rise time
-from pneubot_bench.bench import (
-    Bench, BenchError, Check, Experiment, ImpedanceLoop, Row, exit_code, exp_identification, hf_rms,
-    render_table)
+from pneubot_bench.loops import ImpedanceLoop
+from pneubot_bench.paper_experiments import exp_identification
+from pneubot_bench.results import BenchError, Check, Experiment, Row, exit_code, render_table
+from pneubot_bench.signals import hf_rms
 
 
 @pytest.mark.parametrize('value, op, limit, passed', [
@@ -91,7 +93,7 @@ def test_impedance_loop_renders_a_spring_under_a_constant_push(bench):
 
 
 def test_loop_stats_counts_skipped_unanswered_and_late_samples_and_ignores_jitter():
-    from pneubot_bench.bench import loop_stats
+    from pneubot_bench.signals import loop_stats
     dt_ns = 10_000_000
     stamps = [k * dt_ns for k in range(200)]
     stamps[50] += 7_000_000                 # a late callback followed by an on-time one: jitter, not a skip

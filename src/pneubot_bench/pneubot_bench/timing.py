@@ -1,0 +1,144 @@
+"""Experiment 6: timing of the live graph (realtime, every node its own process)."""
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+
+from pneubot_bench.context import pyplot, save_figure
+from pneubot_bench.live_graph import timing_run
+from pneubot_bench.results import Check, Experiment, Row, fmt
+
+__all__ = ['CPU_RATIO_FLOOR', 'exp_timing']
+
+
+def _relay_cpu(bench, seconds):
+    """CPU (% of one core) of a bare rclpy JointState relay pair at 100 Hz (pneubot_session.relay)."""
+    import psutil
+
+    from pneubot_session.launcher import Launcher
+    log = open(os.path.join(bench.logs_dir, 'relay.log'), 'w', encoding='utf-8')
+    with Launcher(prefix_output=True, out=log, realtime=False) as launch:
+        procs = [launch.start(f'relay_{r}', [sys.executable, '-m', 'pneubot_session.relay', r])
+                 for r in ('sub', 'pub')]
+        time.sleep(4.0)                 # start-up and discovery, not part of the figure
+        ps = [psutil.Process(c.pid) for c in procs]
+        c0, w0 = [sum(p.cpu_times()[:2]) for p in ps], time.monotonic()
+        time.sleep(seconds)
+        c1, w1 = [sum(p.cpu_times()[:2]) for p in ps], time.monotonic()
+    log.close()
+    return 100.0 * (sum(c1) - sum(c0)) / (w1 - w0)
+
+
+RT_P99_FLOOR_MS = 4.0        # round trip at the sim, 100 Hz (docs/design.md, "Runtime")
+CPU_RATIO_FLOOR = 2.2        # the four graph nodes' CPU against a bare relay pair's, 100 Hz
+TIMING_250_S = 60.0          # s of the 250 Hz window in the full run
+
+
+def _timing_rows(exp, tag, s, rate, floors):
+    """The rows of one timing run; ``floors``: this run is the one the floors judge."""
+    sim = s.get('sim', {})
+    if sim.get('samples', 0) < 10:
+        exp.rows.append(Row(f'{tag}: samples received', str(sim.get('samples', 0)), '',
+                            Check(f'{tag} samples received', 0, '>', 0) if floors else None))
+        return
+    per, rt = sim['period_ms'], sim['round_trip_ms']
+    exp.rows.append(Row(f'{tag}: sim loop period p50 / p99 / max (ms)',
+                        f'{fmt(per["p50"])} / {fmt(per["p99"])} / {fmt(per["max"])}', f'{1e3 / rate:g}'))
+    exp.rows.append(Row(f'{tag}: missed samples, at the sim (skipped + command after the next sample) (%)',
+                        f'{fmt(sim["missed_pct"])} ({sim["skipped"]} + {sim["unanswered"]} of {sim["expected"]})',
+                        '0', Check(f'missed samples, {tag}', sim['skipped'] + sim['unanswered'], '<=', 0, '',
+                                   timing=True) if floors else None))
+    exp.rows.append(Row(f'{tag}: round trip at the sim, sample → command p50 / p99 / max (ms)',
+                        f'{fmt(rt["p50"])} / {fmt(rt["p99"])} / {fmt(rt["max"])}',
+                        f'≤ {RT_P99_FLOOR_MS:g} (p99)',
+                        Check(f'round trip p99 at the sim, {tag}', rt['p99'], '<=', RT_P99_FLOOR_MS, 'ms',
+                              timing=True) if floors and rate == 100.0 else None))
+    lat = s.get('latency_ms')
+    if lat:
+        exp.rows.append(Row(f'{tag}: round trip through the bench process p50 / p99 (ms)',
+                            f'{fmt(lat["p50"])} / {fmt(lat["p99"])}'))
+    cpu = s['cpu_pct']
+    graph = sum(v for n, v in cpu.items() if n.startswith('pneubot_'))
+    exp.rows.append(Row(f'{tag}: CPU per node (% of one core)',
+                        ', '.join(f'{n.replace("pneubot_", "")} {fmt(v, 2)}' for n, v in cpu.items())
+                        + f'; graph {fmt(graph, 3)}'))
+    stops = [e['reason'] for e in s['safety_events'] if e['state'] == 2]
+    exp.rows.append(Row(f'{tag}: protective stops during the window', str(len(stops)) + (
+        f' ({"; ".join(sorted(set(stops)))})' if stops else '')
+        + ('' if s.get('ok_at_start') else '; latched at its start'), '0',
+        Check(f'protective stops, {tag}', len(stops) + (0 if s.get('ok_at_start') else 1), '<=', 0, '',
+              timing=True) if floors else None))
+    for note in s.get('graph_notes', []):
+        exp.notes.append(f'{tag}: {note}')
+
+
+def exp_timing(bench):
+    """Experiment 6: realtime graph timing at 100 Hz (and 250 Hz in the full run), each node its own process."""
+    exp = Experiment(6, 'Timing of the live graph (realtime, one process per node)')
+    bench.say(f'  bare relay pair (default executor) at 100 Hz for {bench.timing_s:g} s')
+    relay = _relay_cpu(bench, bench.timing_s)
+    runs = [('100 Hz', 100.0, bench.timing_s, True, None)]
+    if not bench.quick:
+        runs += [('250 Hz', 250.0, TIMING_250_S, True, None),
+                 ('100 Hz, old settings', 100.0, bench.timing_s, False, 'default')]
+    res = {}
+    for tag, rate, secs, rt, executor in runs:
+        how = 'events executor, SCHED_FIFO' if rt else 'default executor, normal priority'
+        bench.say(f'  realtime graph at {rate:g} Hz for {secs:g} s ({how})')
+        res[tag] = timing_run(bench, rate, secs, stop_trials=bench.stop_trials if tag == '100 Hz' else 0,
+                               realtime=rt, executor=executor, tag='' if rt else '-old')
+        if 'stop_trials' in res[tag]:
+            bench.shared['stop_trials'] = res[tag].pop('stop_trials')
+    strip = lambda d: {k: (strip(v) if isinstance(v, dict) else v) for k, v in d.items()  # noqa: E731
+                       if not k.endswith('_all_ms')}
+    exp.data = {tag: strip(s) for tag, s in res.items()}
+    exp.data['relay_pair_cpu_pct'] = relay
+    if 250.0 in bench.shared.get('models', {}):
+        exp.data['models_250hz'] = bench.shared['models'][250.0]
+    for tag, rate, _, rt, _ in runs:
+        _timing_rows(exp, tag, res[tag], rate, floors=rt)
+    graph = {tag: sum(v for n, v in s['cpu_pct'].items() if n.startswith('pneubot_')) for tag, s in res.items()}
+    ratio = graph['100 Hz'] / relay if relay > 0 else math.inf
+    exp.rows.append(Row('100 Hz: CPU of the four graph nodes / a bare relay pair (same run)',
+                        f'{fmt(ratio)} ({fmt(graph["100 Hz"], 3)} % / {fmt(relay, 3)} %)'
+                        + (f'; old settings {fmt(graph["100 Hz, old settings"] / relay)}'
+                           if '100 Hz, old settings' in graph and relay > 0 else ''),
+                        f'≤ {CPU_RATIO_FLOOR:g}', Check('graph CPU / relay pair CPU, 100 Hz', ratio, '<=',
+                                                      CPU_RATIO_FLOOR, 'x', timing=True)))
+    sp = bench.servo_params()
+    shipped = sp['controller'] + (f' {sp["pole_placement"]["pole_re"]}±{sp["pole_placement"]["pole_im"]}i'
+                                  if sp['controller'] == 'pole_placement' else '')
+    exp.notes.append(
+        f'Nodes: sim (patient pushing in a circle, ±8 N), servo (shipped config: {shipped}), admittance '
+        '(K = C = 50), trajectory (extend and retract, started), each from its runner script, the control '
+        'processes (sim, servo, admittance) at SCHED_FIFO on the events executor unless "old settings" '
+        '(rclpy\'s default executor, normal priority, as before this change). Missed samples and the '
+        'round trip are the sim\'s own: each /valve_state carries the time from publishing the previous '
+        'sample to the arrival of its command, NaN when it came after the next sample. The bench process '
+        'also times the commands it receives (its own executor delay included).')
+    exp.notes.append('The relay pair: pneubot_session.relay, a timer publisher and a subscriber that republishes '
+                     'each JointState, rclpy.spin on the default executor, 100 Hz, measured just before the graph.')
+    exp.notes.append('At 250 Hz the sim runs a temporary copy of config/sim.yaml with control_rate_hz 250, and the '
+                     'servo the pole-placement models of config/servo.yaml converted to 0.004 s by '
+                     'pneubot_control.sysid.resample_model (pole_placement.sample_time 0.004), or, where a model '
+                     'has no continuous equivalent (a B root on the negative real axis), identified on the sim '
+                     'at 250 Hz (data: models_250hz, "how").')
+    exp.notes.append('Timings were taken on a 2-core machine shared with other work: compare the ratios within '
+                     'one run; the absolute figures move from day to day.')
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for tag, s in res.items():
+        sim = s.get('sim', {})
+        if sim.get('round_trip_all_ms'):
+            axes[0].hist(sim['round_trip_all_ms'], bins=80, histtype='step', label=tag, density=True)
+            axes[1].hist(sim['period_all_ms'], bins=80, histtype='step', label=tag, density=True)
+    axes[0].set_xlabel('sample → valve command round trip at the sim (ms)')
+    axes[1].set_xlabel('sim loop period (ms)')
+    for ax in axes:
+        ax.set_yscale('log')
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    exp.figures.append(save_figure(bench, fig, 'fig_timing.png'))
+    return exp
