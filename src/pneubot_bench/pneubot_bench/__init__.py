@@ -31,10 +31,10 @@ decide the exit code.
 The figures of merit:
 
 * overshoot (%): max(0, max(y) - 1) * 100 of the normalised step response
-  y = (theta - theta0) / step (:func:`pneubot_bench.joint_experiments.step_response`);
+  y = (theta - theta0) / step (:func:`pneubot_control.step_metrics.overshoot_pct`);
 * ISTE (rad^2 s^2): integral of t e(t)^2 dt (:func:`pneubot_control.tune.iste`);
 * rise time (s): 10-90 % of the step, crossings interpolated between samples
-  (:func:`pneubot_bench.joint_experiments.rise_time`; at 100 Hz a 20 ms rise is two
+  (:func:`pneubot_control.step_metrics.rise_time`; at 100 Hz a 20 ms rise is two
   samples, and the floors compare rise times to 10 %);
 * control chatter (V): RMS of the valve command above 10 Hz (4th-order
   Butterworth high-pass, zero phase, ``scipy.signal.sosfiltfilt``);

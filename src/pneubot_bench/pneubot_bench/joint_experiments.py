@@ -9,7 +9,8 @@ These drive :mod:`pneubot_sim` through its batch API with the algorithms of
   squares to (u_des, theta).
 * :func:`step_response` runs one joint's step with the servo of
   :mod:`pneubot_control.servo` and returns the time series and figures
-  (overshoot, rise time, ISTE, share of saturated samples).
+  (overshoot and rise time of :mod:`pneubot_control.step_metrics`, ISTE, share of
+  saturated samples).
 """
 from __future__ import annotations
 
@@ -18,10 +19,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from pneubot_control.servo import Servo, ServoConfig
+from pneubot_control.step_metrics import overshoot_pct, rise_time
 from pneubot_control.sysid import fit_arx, prbs
 from pneubot_control.tune import iste
 
-__all__ = ['IdentifyResult', 'identify_joint', 'step_response', 'StepResult', 'rise_time']
+__all__ = ['IdentifyResult', 'identify_joint', 'step_response', 'StepResult']
 
 
 @dataclass
@@ -116,27 +118,6 @@ class StepResult:
     final_error_rad: float
 
 
-def rise_time(t, y, y0, y1):
-    """10-90 % rise time (s) of y from y0 to y1, the crossings interpolated between samples; inf if never."""
-    frac = (np.asarray(y, dtype=float) - y0) / (y1 - y0)
-    t = np.asarray(t, dtype=float)
-
-    def crossing(level):
-        above = np.nonzero(frac >= level)[0]
-        if above.size == 0:
-            return None
-        i = above[0]
-        if i == 0:
-            return float(t[0])
-        f0, f1 = frac[i - 1], frac[i]
-        return float(t[i - 1] + (level - f0) / (f1 - f0) * (t[i] - t[i - 1]))
-
-    t10, t90 = crossing(0.1), crossing(0.9)
-    if t10 is None or t90 is None:
-        return float('inf')
-    return t90 - t10
-
-
 def step_response(config: ServoConfig, joint='joint3', step_rad=0.2, about_rad=None, duration_s=2.0,
                   t_step_s=0.3, seed=0, plant_overrides=None, model=None):
     """One joint's step with the servo of ``config``; the other joints hold their pose."""
@@ -161,9 +142,8 @@ def step_response(config: ServoConfig, joint='joint3', step_rad=0.2, about_rad=N
     demand = np.where(t >= t_step_s, target[j], q0[j])
     after = t >= t_step_s
     y = (theta[after] - q0[j]) / step_rad
-    overshoot = max(0.0, float(np.max(y)) - 1.0) * 100.0
     lim = model.valves.u_limit_v
-    return StepResult(t, demand, theta, out['u'][:, j], overshoot,
+    return StepResult(t, demand, theta, out['u'][:, j], overshoot_pct(y, 0.0, 1.0),
                       rise_time(t[after], theta[after], q0[j], target[j]),
                       iste(t[after] - t_step_s, demand[after], theta[after]),
                       float(np.mean(np.abs(out['u'][after, j]) >= lim * 0.999)),

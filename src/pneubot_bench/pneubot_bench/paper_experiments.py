@@ -171,7 +171,7 @@ def _design_rise_s(rst_spec, poles, dt_s, step_n=200):
     """Rise time of the designed demand response t0 q^-d B / A_m (model, linear)."""
     from scipy.signal import lfilter
 
-    from pneubot_bench.joint_experiments import rise_time
+    from pneubot_control.step_metrics import rise_time
     am = np.real(np.poly([complex(poles[0], poles[1]), complex(poles[0], -poles[1])]))
     b = np.asarray(rst_spec.b, dtype=float)
     t0 = float(np.sum(am)) / float(np.sum(b))
@@ -188,7 +188,8 @@ def exp_demand_filter(bench):
     demand response (rise time, overshoot); the difference of the true angles is the
     position's response to the noise; the noisy run's valve command gives the chatter.
     """
-    from pneubot_bench.joint_experiments import rise_time, step_response
+    from pneubot_bench.joint_experiments import step_response
+    from pneubot_control.step_metrics import rise_time
 
     model = bench.model
     exp = Experiment(3, 'Section 4: demand filter H (Fig. 7)')

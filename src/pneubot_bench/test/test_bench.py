@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 
 from pneubot_bench.context import Bench
-from pneubot_bench.joint_experiments import rise_time as rise_time_interp   # the bench's rise time
 from pneubot_bench.loops import ImpedanceLoop
 from pneubot_bench.paper_experiments import exp_identification
 from pneubot_bench.results import BenchError, Check, Experiment, Row, exit_code, render_table
@@ -41,14 +40,6 @@ def test_one_failed_floor_makes_the_exit_code_non_zero_and_shows_fail_with_the_n
     assert '7.3' in line and '<= 5.00 mm' in line and line.rstrip().endswith('FAIL |')
     assert 'skipped: full run only' in table
     assert render_table([ok], markdown=False).splitlines()[2].rstrip().endswith('PASS')
-
-
-def test_rise_time_is_interpolated_between_samples():
-    # First order, tau = 0.1 s, sampled at 100 Hz: 10-90 % rise = tau ln 9 = 219.7 ms.
-    t = np.arange(0.0, 1.0, 0.01)
-    y = 1.0 - np.exp(-t / 0.1)
-    assert rise_time_interp(t, y, 0.0, 1.0) == pytest.approx(0.1 * math.log(9.0), abs=1e-3)
-    assert rise_time_interp(t, 0.5 * y, 0.0, 1.0) == math.inf       # never reaches 90 %
 
 
 def test_high_frequency_rms_keeps_chatter_and_drops_the_slow_signal():

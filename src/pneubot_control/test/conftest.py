@@ -1,4 +1,6 @@
-"""Shared fixtures: the paper's joint3 model as a discrete plant, and loop tools.
+"""Shared fixtures: the paper's joint3 model as a discrete plant, and the loop around it.
+
+Step-response figures (rise time, overshoot, settling) are pneubot_control.step_metrics's.
 
 The plant is Richardson et al. (2005) Eq. (1),
 theta3 = 0.0845 z^-2 / (1 - 1.76 z^-1 + 0.76 z^-2) u_des, run at Ts = 0.01 s
@@ -6,7 +8,6 @@ theta3 = 0.0845 z^-2 / (1 - 1.76 z^-1 + 0.76 z^-2) u_des, run at Ts = 0.01 s
 """
 
 from dataclasses import dataclass
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -66,30 +67,6 @@ def run_loop(control, demand, plant=PAPER_JOINT3, noise_std=0.0, seed=0,
     return y, y_meas, u
 
 
-def crossing_time(t, y, level):
-    """First time y reaches ``level`` (linear interpolation between samples)."""
-    k = int(np.argmax(y >= level))
-    if y[k] < level:
-        return np.inf
-    if k == 0:
-        return float(t[0])
-    frac = (level - y[k - 1]) / (y[k] - y[k - 1])
-    return float(t[k - 1] + frac * (t[k] - t[k - 1]))
-
-
-def rise_time(t, y, y0, y1):
-    """10-90 % rise time (s) of a step from y0 to y1 (y1 > y0)."""
-    lo = y0 + 0.1 * (y1 - y0)
-    hi = y0 + 0.9 * (y1 - y0)
-    return crossing_time(t, y, hi) - crossing_time(t, y, lo)
-
-
-def overshoot_pct(y, y0, y1):
-    """Peak overshoot of a step from y0 to y1, in percent of the step."""
-    step = y1 - y0
-    return float(100.0 * (np.max((y - y0) / step) - 1.0))
-
-
 @pytest.fixture
 def paper_plant():
     """The paper's joint3 model (Eq. (1)) at 100 Hz."""
@@ -100,10 +77,3 @@ def paper_plant():
 def loop():
     """``run_loop(control, demand, ...)``: see :func:`run_loop`."""
     return run_loop
-
-
-@pytest.fixture
-def step_metrics():
-    """Step-response measures: ``rise_time``, ``overshoot_pct``, ``crossing_time``."""
-    return SimpleNamespace(rise_time=rise_time, overshoot_pct=overshoot_pct,
-                           crossing_time=crossing_time)

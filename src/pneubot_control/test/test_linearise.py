@@ -8,6 +8,7 @@ import pytest
 from pneubot_control.errors import ControlConfigError
 from pneubot_control.linearise import Lineariser, feedforward_volts
 from pneubot_control.pid import Pid, PidGains
+from pneubot_control.step_metrics import overshoot_pct
 
 # A linkage-like gain: torque arm ~ cos(theta + phi), normalised to 1 at
 # theta = 0, rising for negative angles (as the paper's joints do) and
@@ -59,7 +60,7 @@ def test_min_gain_validation_names_field_and_range(bad):
         Lineariser(linkage_gain, min_gain=bad)
 
 
-def _step_overshoots(lineariser, loop, metrics, steps_rad=(0.2, -0.2)):
+def _step_overshoots(lineariser, loop, steps_rad=(0.2, -0.2)):
     """Overshoot (%) of PID steps about theta = 0 on a plant with g(theta) on its input."""
     gains = PidGains(kp=0.4, ki=0.2, kd=0.0)
     result = []
@@ -70,16 +71,16 @@ def _step_overshoots(lineariser, loop, metrics, steps_rad=(0.2, -0.2)):
         def control(k, r, y_meas):
             return lineariser.apply(pid.update(r, y_meas).u, y_meas)[0]
         y, _, _ = loop(control, np.full(300, step), gain_fn=linkage_gain)
-        result.append(metrics.overshoot_pct(y, 0.0, step))
+        result.append(overshoot_pct(y, 0.0, step))
     return result
 
 
-def test_lineariser_equalises_positive_and_negative_steps(loop, step_metrics):
+def test_lineariser_equalises_positive_and_negative_steps(loop):
     """With the element the +/-0.2 rad overshoots agree within 2 pp; without, not."""
-    up, down = _step_overshoots(Lineariser(linkage_gain), loop, step_metrics)
+    up, down = _step_overshoots(Lineariser(linkage_gain), loop)
     assert abs(up - down) < 2.0
     assert 10.0 < up < 20.0            # the loop does overshoot (measured 14.0 %)
-    up_raw, down_raw = _step_overshoots(Lineariser.identity(), loop, step_metrics)
+    up_raw, down_raw = _step_overshoots(Lineariser.identity(), loop)
     # the plant gain is 0.73 at +0.2 rad and 1.23 at -0.2 rad: measured 11.0 % vs 16.3 %
     assert down_raw - up_raw > 4.0
 

@@ -7,6 +7,7 @@ import pytest
 
 from pneubot_control.errors import ControlConfigError
 from pneubot_control.pid import Pid, PidGains
+from pneubot_control.step_metrics import overshoot_pct
 
 DT_S = 0.01
 
@@ -59,24 +60,24 @@ def test_demand_step_gives_no_derivative_kick():
     assert out.u < 0.5 * 0.3 + 0.1
 
 
-def _saturated_step_overshoot(mode, loop, metrics, step_rad=0.5, u_lim=0.1):
+def _saturated_step_overshoot(mode, loop, step_rad=0.5, u_lim=0.1):
     gains = PidGains(kp=0.5, ki=2.0, kd=0.01, u_min=-u_lim, u_max=u_lim,
                      antiwindup=mode)
     pid = Pid(gains, DT_S)
     y, _, u = loop(lambda k, r, ym: pid.update(r, ym).u, np.full(500, step_rad))
     assert np.max(np.abs(u)) == pytest.approx(u_lim)          # it did saturate
     assert abs(y[-1] - step_rad) < 0.01 * step_rad            # and settled
-    return metrics.overshoot_pct(y, 0.0, step_rad)
+    return overshoot_pct(y, 0.0, step_rad)
 
 
-def test_antiwindup_reduces_overshoot_of_saturating_step(loop, step_metrics):
+def test_antiwindup_reduces_overshoot_of_saturating_step(loop):
     """0.5 rad step, +/-0.1 V clamp on the paper's joint3 model.
 
     Measured: none 40.0 %, conditional 6.4 %, back calculation 1.6 %.
     """
-    none = _saturated_step_overshoot('none', loop, step_metrics)
-    conditional = _saturated_step_overshoot('conditional', loop, step_metrics)
-    back = _saturated_step_overshoot('back_calculation', loop, step_metrics)
+    none = _saturated_step_overshoot('none', loop)
+    conditional = _saturated_step_overshoot('conditional', loop)
+    back = _saturated_step_overshoot('back_calculation', loop)
     assert none > 30.0
     assert conditional < 10.0
     assert back < 5.0

@@ -6,6 +6,7 @@ from scipy import signal
 
 from pneubot_control.errors import ControlConfigError
 from pneubot_control.rst import RstController, demand_filter_polynomial, design_rst
+from pneubot_control.step_metrics import overshoot_pct, rise_time
 
 PAPER_POLES = [0.3 + 0.05j, 0.3 - 0.05j]
 FILTERS = [(0.0, 1), (6.0, 1), (6.0, 2)]          # (cut-off Hz, order); 0 = H off
@@ -83,7 +84,7 @@ def _hf_rms(u, dt_s, cutoff_hz=10.0):
     return float(np.sqrt(np.mean(signal.sosfiltfilt(sos, u) ** 2)))
 
 
-def _noise_study(plant, loop, metrics, integral):
+def _noise_study(plant, loop, integral):
     """Step 0.2 rad at 0.5 s, 200 s at 100 Hz, potentiometer noise 0.001 rad.
 
     Returns {(hz, order): (hf_rms of u after 3 s in V, 10-90 % rise time in s)}.
@@ -96,19 +97,19 @@ def _noise_study(plant, loop, metrics, integral):
         y, _, u = _run(_design(plant, hz=hz, order=order, integral=integral),
                        loop, r, noise_std=0.001, seed=7)
         after = t >= 3.0
-        rise = metrics.rise_time(t[:300], y[:300], 0.0, 0.2)
+        rise = rise_time(t[:300], y[:300], 0.0, 0.2)
         out[(hz, order)] = (_hf_rms(u[after], plant.dt_s), rise)
     return out
 
 
-def test_demand_filter_cuts_control_chatter(paper_plant, loop, step_metrics):
+def test_demand_filter_cuts_control_chatter(paper_plant, loop):
     """Without integral action, poles 0.3 +/- 0.05j (the paper's case).
 
     Measured: HF RMS of u 0.0354 V (H off), 0.0106 V (H 6 Hz), 0.0027 V
     (2nd-order H 6 Hz): ratios 3.32x and 13.2x (expected: ~3.3x, >= 10x);
     rise time of the true angle 26.1, 26.3, 26.5 ms.
     """
-    res = _noise_study(paper_plant, loop, step_metrics, integral=False)
+    res = _noise_study(paper_plant, loop, integral=False)
     off, first, second = (res[k] for k in FILTERS)
     assert off[0] / first[0] >= 3.0
     assert off[0] / second[0] >= 10.0
@@ -116,13 +117,13 @@ def test_demand_filter_cuts_control_chatter(paper_plant, loop, step_metrics):
         assert rms_rise[1] == pytest.approx(off[1], rel=0.10)
 
 
-def test_demand_filter_with_integral_action(paper_plant, loop, step_metrics):
+def test_demand_filter_with_integral_action(paper_plant, loop):
     """Same study with integral action (expected: ~2.4x and ~6.7x).
 
     Measured: HF RMS 0.140, 0.0572, 0.0207 V: ratios 2.45x and 6.75x;
     rise times 27.0, 25.9, 26.1 ms.
     """
-    res = _noise_study(paper_plant, loop, step_metrics, integral=True)
+    res = _noise_study(paper_plant, loop, integral=True)
     off, first, second = (res[k] for k in FILTERS)
     assert off[0] / first[0] >= 2.2
     assert off[0] / second[0] >= 6.0
@@ -139,7 +140,7 @@ def test_demand_filter_polynomial_is_the_low_pass_pole():
     assert demand_filter_polynomial(0.0, ts).tolist() == [1.0]
 
 
-def test_antiwindup_with_integral_action_limits_overshoot(paper_plant, loop, step_metrics):
+def test_antiwindup_with_integral_action_limits_overshoot(paper_plant, loop):
     """0.2 rad step, +/-0.5 V clamp, poles 0.3 +/- 0.05j, integral, H 6 Hz.
 
     The naive form (state on the unclamped signal) overshoots 28.9 %; the
@@ -150,12 +151,12 @@ def test_antiwindup_with_integral_action_limits_overshoot(paper_plant, loop, ste
     y_aw, _, u_aw = _run(d, loop, r, antiwindup=True, u_lim=0.5)
     y_nv, _, u_nv = _run(d, loop, r, antiwindup=False, u_lim=0.5)
     assert np.max(u_aw) == pytest.approx(0.5) and np.max(u_nv) == pytest.approx(0.5)
-    assert step_metrics.overshoot_pct(y_aw, 0.0, 0.2) < 1.0
-    assert step_metrics.overshoot_pct(y_nv, 0.0, 0.2) > 20.0
+    assert overshoot_pct(y_aw, 0.0, 0.2) < 1.0
+    assert overshoot_pct(y_nv, 0.0, 0.2) > 20.0
     assert abs(y_aw[-1] - 0.2) < 1e-6
 
 
-def test_antiwindup_allows_faster_poles(paper_plant, loop, step_metrics):
+def test_antiwindup_allows_faster_poles(paper_plant, loop):
     """0.5 rad step, +/-0.5 V clamp, faster poles 0.1 +/- 0.05j, no integral.
 
     Anti-windup: overshoot 4.65 % (bound asserted: 6 %), settles.  Naive:
@@ -168,7 +169,7 @@ def test_antiwindup_allows_faster_poles(paper_plant, loop, step_metrics):
     r = np.where(np.arange(300) >= 10, 0.5, 0.0)
     y_aw, _, _ = _run(d, loop, r, antiwindup=True, u_lim=0.5)
     y_nv, _, u_nv = _run(d, loop, r, antiwindup=False, u_lim=0.5)
-    assert step_metrics.overshoot_pct(y_aw, 0.0, 0.5) < 6.0
+    assert overshoot_pct(y_aw, 0.0, 0.5) < 6.0
     assert np.max(np.abs(y_aw[150:] - 0.5)) < 1e-3
     assert np.max(y_nv) < 0.25
     assert np.all(np.abs(u_nv[200:]) == 0.5)             # bang-bang, not settling
