@@ -2,14 +2,10 @@
 # V.s per rad (kd), in the torque-linear units of U_des (volts at the linkage's reference angle).
 # PID gains: ISTE Nelder-Mead on the simulator's +0.2 rad step (kp bounded to 0.45 V/rad so a
 # 0.2 rad step does not saturate the valves), plus a small integral gain for the residual gravity.
-# Pole-placement models: identified on the simulator at 100 Hz by ./pneubot identify (ARX, two A
-# coefficients, two B coefficients, delay 2); with one B coefficient joint3 matches the paper's Eq. (1).
-# joint3 with a white PRBS of 0.02 V (--hold 1 --amplitude 0.02): the paper's fast poles are designed
-# on it, and how far the demand response stays the same with H (bench experiment 3) is how well the
-# model fits the plant at the step's frequencies and amplitude: H changes the rise time by -4.9 %
-# (first order) and -6.7 % (second) on this model, by -14 and -17 % on the --hold 3, 0.04 V one.
-# joint1 and joint2 keep --hold 3 at 0.04 V: white-PRBS models of them overshoot a 0.1 rad step by
-# 36-46 %.
+# Pole-placement models: identified on the simulator at 100 Hz by ./pneubot identify --joint J
+# --shipped (ARX, two A coefficients, two B coefficients, delay 2), with the settings of
+# config/identify.yaml ("shipped", where the choice of each joint's PRBS is explained); with one B
+# coefficient joint3 matches the paper's Eq. (1).
 pneubot_servo:
   ros__parameters:
     rate_hz: 100.0
@@ -32,10 +28,9 @@ pneubot_servo:
       integral: false                   # with the paper's fast poles the integral design's R has a root
                                         # outside the unit circle (-1.47): it chatters on the sim; see README
       antiwindup: true
-      # ./pneubot identify --joint J --nb 2 (joint3: --hold 1 --amplitude 0.02): two B coefficients
-      # (z^-2, z^-3). The paper's one-b form
-      # (joint3: a -1.7591 0.7589, b 0.0859) misses the hold's half sample, and the paper's fast
-      # poles designed on it limit-cycle on the simulator; designed on these they do not.
+      # ./pneubot identify --joint J --shipped (config/identify.yaml): two B coefficients (z^-2, z^-3).
+      # The paper's one-b form (joint3: a -1.7591 0.7589, b 0.0859) misses the hold's half sample, and
+      # the paper's fast poles designed on it limit-cycle on the simulator; designed on these they do not.
       joint1: {a: [-1.7917, 0.7914], b: [0.0118, 0.0277], delay: 2}
       joint2: {a: [-1.8430, 0.8437], b: [0.0063, 0.0166], delay: 2}
       joint3: {a: [-1.5298, 0.5296], b: [0.0447, 0.0722], delay: 2}

@@ -43,6 +43,7 @@ class Bench:
         self.stream = stream or sys.stdout
         self._model = None
         self._mapping = None
+        self._identify_config = None
         self.shared = {}          # results one experiment leaves for another (e.g. stop latencies)
 
     # --------------------------------------------------------------- paths and output
@@ -73,6 +74,14 @@ class Bench:
             from pneubot_admittance.mapping import TaskMapping
             self._mapping = TaskMapping(self.model)
         return self._mapping
+
+    @property
+    def identify_config(self):
+        """config/identify.yaml (:class:`~pneubot_bench.identify_config.IdentifyConfig`)."""
+        if self._identify_config is None:
+            from pneubot_bench.identify_config import load_identify_config
+            self._identify_config = load_identify_config()
+        return self._identify_config
 
     def servo_params(self):
         """The ``ros__parameters`` of the shipped config/servo.yaml."""

@@ -5,23 +5,41 @@ import sys
 
 import numpy as np
 
+from pneubot_bench.identify_config import JOINTS, load_identify_config
+
 PAPER = {'a': (-1.76, 0.76), 'b': (0.0845,)}
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(prog='pneubot identify', description=__doc__)
-    p.add_argument('--joint', default='joint3', choices=['joint1', 'joint2', 'joint3'])
-    p.add_argument('--amplitude', type=float, default=0.04, help='V, PRBS amplitude on the linearised input')
-    p.add_argument('--duration', type=float, default=20.0, help='s of simulated excitation')
-    p.add_argument('--hold', type=int, default=3,
+    p = argparse.ArgumentParser(prog='pneubot identify', description=__doc__,
+                                epilog='Defaults: config/identify.yaml, its "paper" entry (with --shipped, the '
+                                       'joint\'s "shipped" entry).')
+    p.add_argument('--joint', default=None, choices=list(JOINTS), help='default joint3')
+    p.add_argument('--shipped', action='store_true',
+                   help='the settings behind config/servo.yaml\'s model of --joint (config/identify.yaml); '
+                        'the options below override them')
+    p.add_argument('--amplitude', type=float, default=None, help='V, PRBS amplitude on the linearised input')
+    p.add_argument('--duration', type=float, default=None, help='s of simulated excitation')
+    p.add_argument('--hold', type=int, default=None,
                    help='samples, shortest PRBS level (1: white, for models that fast poles are designed on)')
-    p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--na', type=int, default=2)
-    p.add_argument('--nb', type=int, default=1)
-    p.add_argument('--delay', type=int, default=2, help='samples')
+    p.add_argument('--seed', type=int, default=None)
+    p.add_argument('--na', type=int, default=None)
+    p.add_argument('--nb', type=int, default=None)
+    p.add_argument('--delay', type=int, default=None, help='samples')
     p.add_argument('--plot', default='identify.png', help='PNG of measured vs predicted ("" for none)')
     p.add_argument('--bag', help='fit from a recorded session (its /servo/state) instead of exciting the sim')
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        cfg = load_identify_config()
+    except (OSError, ValueError) as exc:
+        print(f'identify: config/identify.yaml: {exc}', file=sys.stderr)
+        return 2
+    args.joint = args.joint or cfg.paper_joint
+    base = cfg.shipped[args.joint] if args.shipped else cfg.paper
+    for opt, value in (('amplitude', base.amplitude_v), ('duration', base.duration_s), ('hold', base.hold),
+                       ('seed', base.seed), ('na', base.na), ('nb', base.nb), ('delay', base.delay)):
+        if getattr(args, opt) is None:
+            setattr(args, opt, value)
     if not (0.0 < args.amplitude <= 0.12):
         p.error(f'--amplitude {args.amplitude} V: allowed (0, 0.12] (the valve range)')
     if not (1 <= args.hold <= 50):

@@ -153,16 +153,16 @@ class LiveGraph:
         return out
 
 
-def identify_at(bench, joint, rate_hz, model):
-    """``joint``'s ARX model (the orders of ``model``) identified on the sim at ``rate_hz``.
+def identify_at(bench, joint, rate_hz):
+    """``joint``'s ARX model identified on the sim at ``rate_hz``.
 
-    The PRBS as for config/servo.yaml: joint3 white at 0.02 V, the others held three samples
-    at 0.04 V.
+    With the settings behind config/servo.yaml's model of the joint (config/identify.yaml,
+    ``shipped``), the bench's seed.
     """
     from pneubot_bench.joint_experiments import identify_joint
-    hold, amp = (1, 0.02) if joint == 'joint3' else (3, 0.04)
-    return identify_joint(joint, amplitude_v=amp, duration_s=20.0, seed=bench.seed, na=len(model.a),
-                          nb=len(model.b), delay=int(model.delay), min_hold=hold,
+    s = bench.identify_config.shipped[joint]
+    return identify_joint(joint, amplitude_v=s.amplitude_v, duration_s=s.duration_s, seed=bench.seed, na=s.na,
+                          nb=s.nb, delay=s.delay, min_hold=s.hold,
                           plant_overrides={'control_rate_hz': float(rate_hz)}).model
 
 
@@ -193,7 +193,7 @@ def graph_params_file(bench, rate_hz):
         except ValueError as err:
             # A B polynomial with a root on the negative real axis (the hold's half sample on
             # joint1's model) has no continuous equivalent to convert: identify at this rate.
-            m, how = identify_at(bench, j, rate_hz, model), f'identified at {rate_hz:g} Hz ({err})'
+            m, how = identify_at(bench, j, rate_hz), f'identified at {rate_hz:g} Hz ({err})'
         models[j] = {'a': [float(v) for v in m.a], 'b': [float(v) for v in m.b], 'delay': int(m.delay),
                      'how': how}
     models_params = {j: {k: v for k, v in mdl.items() if k != 'how'} for j, mdl in models.items()}

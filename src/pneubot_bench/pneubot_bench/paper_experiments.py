@@ -133,15 +133,20 @@ def exp_linearising(bench):
 # ---------------------------------------------------------------------------------------- 2 identification
 
 def exp_identification(bench):
-    """Experiment 2: joint3 PRBS in closed loop, least-squares ARX (na 2, nb 1, delay 2)."""
+    """Experiment 2: joint3 PRBS in closed loop, least-squares ARX (na 2, nb 1, delay 2).
+
+    The settings are config/identify.yaml's ``paper`` entry, the seed the bench's.
+    """
     from pneubot_bench.joint_experiments import identify_joint
 
     exp = Experiment(2, 'Section 4: identification (Eq. (1))')
-    r = identify_joint('joint3', amplitude_v=0.04, duration_s=20.0, seed=bench.seed)
+    s = bench.identify_config.paper
+    r = identify_joint('joint3', amplitude_v=s.amplitude_v, duration_s=s.duration_s, seed=bench.seed, na=s.na,
+                       nb=s.nb, delay=s.delay, min_hold=s.hold)
     a1, a2 = (float(v) for v in r.model.a)
     b2 = float(r.model.b[0])
     exp.data = {'a1': a1, 'a2': a2, 'b2': b2, 'npe': r.model.npe, 'residual_std_rad': r.model.residual_std,
-                'paper': {k: PAPER[k] for k in ('a1', 'a2', 'b2')}, 'prbs_v': 0.04, 'duration_s': 20.0}
+                'paper': {k: PAPER[k] for k in ('a1', 'a2', 'b2')}, 'prbs_v': s.amplitude_v, 'duration_s': s.duration_s}
     rel_b = abs(b2 - PAPER['b2']) / PAPER['b2'] * 100.0
     exp.rows = [
         Row('a1', f'{a1:.4f}', f'{PAPER["a1"]}', Check('|a1 - paper|', abs(a1 - PAPER['a1']), '<=', 0.03)),
@@ -149,7 +154,8 @@ def exp_identification(bench):
         Row('b2 (rad/V)', f'{b2:.4f}', f'{PAPER["b2"]}',
             Check('|b2 - paper| / paper', rel_b, '<=', 10.0, '%')),
     ]
-    exp.notes.append(f'PRBS ±0.04 V on the linearised input around a weak PI, 20 s at 100 Hz; one-step '
+    exp.notes.append(f'PRBS ±{s.amplitude_v:g} V on the linearised input around a weak PI, {s.duration_s:g} s at '
+                     f'100 Hz; one-step '
                      f'normalised prediction error {r.model.npe:.3f}.')
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(9, 3.2))
