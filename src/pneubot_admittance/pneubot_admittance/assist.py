@@ -70,6 +70,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from pneubot_admittance.impedance import AXES, STIFFNESS_RANGE
+from pneubot_common.errors import ConfigError
 
 __all__ = [
     'AssistConfigError',
@@ -88,7 +89,7 @@ __all__ = [
 ]
 
 
-class AssistConfigError(ValueError):
+class AssistConfigError(ConfigError):
     """An assistance setting, a start stiffness or a therapist's stiffness that is refused.
 
     The message names the field (``forgetting``, ``k_max_n_per_m``), the

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pneubot_admittance.errors import AdmittanceConfigError, ForceInputError
+from pneubot_common.checks import check_range
 
 __all__ = [
     'DEFAULT_STILL_THRESHOLD_N',
@@ -258,10 +259,8 @@ class SensorFrameTare:
         n = int(n_samples)
         if n < 2:
             raise AdmittanceConfigError(f'tare n_samples = {n_samples}: must be >= 2 samples')
-        still = float(still_threshold_n)
-        if not (math.isfinite(still) and still > 0.0):
-            raise AdmittanceConfigError(
-                f'still_threshold_n = {still} N: allowed range (0, inf) N')
+        still = check_range('still_threshold_n', still_threshold_n, 'N', 0.0, math.inf,
+                            low_inclusive=False, error=AdmittanceConfigError)
         self._n = n
         self._still_threshold_n = still
         self._history = deque(maxlen=n)
@@ -362,17 +361,13 @@ class ForceConditioner:
 
     def __init__(self, dt_s, lowpass_hz=0.0, deadband_n=0.0,
                  still_threshold_n=DEFAULT_STILL_THRESHOLD_N, history_len=200):
-        dt_s = float(dt_s)
-        if not (math.isfinite(dt_s) and dt_s > 0.0):
-            raise AdmittanceConfigError(f'dt_s = {dt_s} s: must be a finite number > 0 s')
-        self._dt_s = dt_s
+        self._dt_s = check_range('dt_s', dt_s, 's', 0.0, math.inf, low_inclusive=False,
+                                 error=AdmittanceConfigError)
         self.set_lowpass(lowpass_hz)
         self.set_deadband(deadband_n)
-        still = float(still_threshold_n)
-        if not (math.isfinite(still) and still > 0.0):
-            raise AdmittanceConfigError(
-                f'still_threshold_n = {still} N: allowed range (0, inf) N')
-        self._still_threshold_n = still
+        self._still_threshold_n = check_range('still_threshold_n', still_threshold_n, 'N', 0.0,
+                                              math.inf, low_inclusive=False,
+                                              error=AdmittanceConfigError)
         if int(history_len) < 2:
             raise AdmittanceConfigError(f'history_len = {history_len}: must be >= 2 samples')
         self._history = deque(maxlen=int(history_len))
@@ -398,11 +393,8 @@ class ForceConditioner:
 
     def set_deadband(self, deadband_n):
         """Set the deadband half-width, N (0: off)."""
-        width = float(deadband_n)
-        if not (math.isfinite(width) and width >= 0.0):
-            raise AdmittanceConfigError(
-                f'force.deadband_n = {width} N: allowed range [0, inf) N')
-        self._deadband_n = width
+        self._deadband_n = check_range('force.deadband_n', deadband_n, 'N', 0.0,
+                                       error=AdmittanceConfigError)
 
     @property
     def lowpass_hz(self):

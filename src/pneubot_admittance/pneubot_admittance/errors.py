@@ -6,10 +6,12 @@ response or a log line).  All subclass ``ValueError`` so that callers that
 only know the standard exception still catch them.
 """
 
+from pneubot_common.errors import ConfigError
+
 __all__ = ['AdmittanceConfigError', 'AdmittanceInputError', 'ForceInputError', 'TrajectoryError']
 
 
-class AdmittanceConfigError(ValueError):
+class AdmittanceConfigError(ConfigError):
     """An impedance or conditioning setting is missing, malformed or out of range.
 
     The message names the parameter as a user types it (``stiffness.x``),

@@ -38,6 +38,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from pneubot_admittance.errors import AdmittanceConfigError, ForceInputError
+from pneubot_common.checks import check_range, format_interval
 
 __all__ = [
     'STIFFNESS_RANGE',
@@ -120,7 +121,7 @@ def _fmt(value):
 
 
 def _fmt_range(rng, unit):
-    return f'[{rng[0]:g}, {rng[1]:g}] {unit}'
+    return f'{format_interval(rng[0], rng[1])} {unit}'
 
 
 def continuous_poles(imp):
@@ -163,23 +164,9 @@ def fastest_pole_hz(imp):
     return float(np.max(np.abs(continuous_poles(imp)))) / (2.0 * math.pi)
 
 
-def _check_range(name, value, rng, unit):
-    value = float(value)
-    if not math.isfinite(value):
-        raise AdmittanceConfigError(
-            f'{name} = {_fmt(value)} {unit} is not a finite number: '
-            f'allowed range {_fmt_range(rng, unit)}')
-    if not rng[0] <= value <= rng[1]:
-        raise AdmittanceConfigError(
-            f'{name} = {_fmt(value)} {unit}: allowed range {_fmt_range(rng, unit)}')
-
-
 def _check_max_pole_hz(max_pole_hz):
-    value = float(max_pole_hz)
-    if not (math.isfinite(value) and value > 0.0):
-        raise AdmittanceConfigError(
-            f'limits.max_pole_hz = {_fmt(value)} Hz: allowed range (0, inf) Hz')
-    return value
+    return check_range('limits.max_pole_hz', max_pole_hz, 'Hz', 0.0, math.inf,
+                       low_inclusive=False, error=AdmittanceConfigError)
 
 
 def check_impedance(axis_name, imp, max_pole_hz=DEFAULT_MAX_POLE_HZ):
@@ -223,7 +210,8 @@ def check_impedance(axis_name, imp, max_pole_hz=DEFAULT_MAX_POLE_HZ):
     values = {'stiffness': imp.stiffness, 'damping': imp.damping, 'mass': imp.mass}
     for quantity, value in values.items():
         spec = PARAMETER_SPECS[quantity]
-        _check_range(f'{quantity}.{axis_name}', value, spec.range, spec.unit)
+        check_range(f'{quantity}.{axis_name}', value, spec.unit, *spec.range,
+                    error=AdmittanceConfigError)
     pole_hz = fastest_pole_hz(imp)
     if pole_hz > limit:
         desc = ', '.join(
@@ -297,10 +285,8 @@ def zoh_matrices(imp, dt_s):
 
 
 def _check_dt(dt_s):
-    value = float(dt_s)
-    if not (math.isfinite(value) and value > 0.0):
-        raise AdmittanceConfigError(f'dt_s = {_fmt(value)} s: must be a finite number > 0 s')
-    return value
+    return check_range('dt_s', dt_s, 's', 0.0, math.inf, low_inclusive=False,
+                       error=AdmittanceConfigError)
 
 
 class ImpedanceFilter1D:

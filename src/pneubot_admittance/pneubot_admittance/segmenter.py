@@ -48,11 +48,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from pneubot_admittance.assist import movement_error_m
+from pneubot_common.checks import check_range
+from pneubot_common.errors import ConfigError
 
 __all__ = ['SegmenterConfigError', 'SegmenterConfig', 'FinishedMovement', 'MovementSegmenter']
 
 
-class SegmenterConfigError(ValueError):
+class SegmenterConfigError(ConfigError):
     """A segmentation setting that is refused; the message names it, its value, unit and range."""
 
 
@@ -71,9 +73,7 @@ class SegmenterConfig:
         for name, lo, hi, unit in (('speed_on_m_per_s', 0.0, 10.0, 'm/s'), ('speed_off_m_per_s', 0.0, 10.0, 'm/s'),
                                    ('turn_deg', 0.0, 180.0, 'deg'), ('min_duration_s', 0.0, 600.0, 's'),
                                    ('min_travel_m', 0.0, 10.0, 'm'), ('gap_s', 0.0, 600.0, 's')):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and lo < value <= hi):
-                raise SegmenterConfigError(f'{name} = {value!r} {unit}: allowed range ({lo:g}, {hi:g}] {unit}')
+            check_range(name, getattr(self, name), unit, lo, hi, low_inclusive=False, error=SegmenterConfigError)
         if self.speed_off_m_per_s > self.speed_on_m_per_s:
             raise SegmenterConfigError(
                 f'speed_off_m_per_s = {self.speed_off_m_per_s!r} m/s is above speed_on_m_per_s = '

@@ -31,9 +31,15 @@ import math
 
 import numpy as np
 
+from pneubot_common.checks import check_int_range, check_range
 from pneubot_common.errors import SafetyConfigError
 
 __all__ = ['VelocityEstimator']
+
+
+def _check_dt(dt_s):
+    return check_range('velocity estimate dt_s', dt_s, 's', 0.0, math.inf, low_inclusive=False,
+                       error=SafetyConfigError)
 
 
 class VelocityEstimator:
@@ -59,27 +65,19 @@ class VelocityEstimator:
     """
 
     def __init__(self, dt_s, gain, n_joints):
-        dt_s, gain = float(dt_s), float(gain)
-        if not (math.isfinite(dt_s) and dt_s > 0.0):
-            raise SafetyConfigError(f'velocity estimate dt_s = {dt_s} s: allowed a finite number > 0 s')
-        if not (math.isfinite(gain) and 0.0 < gain <= 1.0):
-            raise SafetyConfigError(f'velocity estimate gain = {gain}: allowed range (0, 1]')
-        if isinstance(n_joints, bool) or int(n_joints) != n_joints or n_joints < 1:
-            raise SafetyConfigError(f'velocity estimate n_joints = {n_joints!r}: allowed an integer >= 1')
-        self.dt_s = dt_s
-        self.gain = gain
-        self.n_joints = int(n_joints)
+        self.dt_s = _check_dt(dt_s)
+        self.gain = check_range('velocity estimate gain', gain, '', 0.0, 1.0, low_inclusive=False,
+                                error=SafetyConfigError)
+        self.n_joints = check_int_range('velocity estimate n_joints', n_joints, '', 1, error=SafetyConfigError)
         # 1 - a once, here: with a = 0.3 it is exactly 0.7, so the sim's numbers are its old ones.
-        self._keep = 1.0 - gain
+        self._keep = 1.0 - self.gain
         self.estimate = np.zeros(self.n_joints)
         self.previous = None
 
     @classmethod
     def from_cutoff(cls, cutoff_hz, dt_s, n_joints):
         """The estimator whose low-pass has the cut-off ``cutoff_hz`` (Hz, in (0, 1/(2 dt)))."""
-        hz, dt = float(cutoff_hz), float(dt_s)
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise SafetyConfigError(f'velocity estimate dt_s = {dt} s: allowed a finite number > 0 s')
+        hz, dt = float(cutoff_hz), _check_dt(dt_s)
         if not (math.isfinite(hz) and 0.0 < hz < 0.5 / dt):
             raise SafetyConfigError(f'velocity estimate cut-off = {hz} Hz: allowed (0, {0.5 / dt:g}) Hz '
                                     '(below the Nyquist frequency)')

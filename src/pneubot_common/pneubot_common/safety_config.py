@@ -10,12 +10,12 @@ the driver declare their ``timeouts.*`` and ``limits.*`` parameters from it
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
+from pneubot_common.checks import check_range
 from pneubot_common.errors import SafetyConfigError
 
 __all__ = ['TaskWorkspace', 'SafetyConfig']
@@ -37,21 +37,8 @@ def _config_error(path: str, attr: str, value: Any, unit: str,
 def _check_real(path: str, attr: str, value: Any, unit: str,
                 lo: float, hi: float, lo_open: bool, hi_open: bool) -> float:
     """Return ``value`` as float if finite and within the interval, else raise."""
-    left = '(' if lo_open else '['
-    right = ')' if hi_open else ']'
-    unit_txt = f' {unit}' if unit else ''
-    allowed = f'range {left}{lo:g}, {hi:g}{right}{unit_txt}'
-    if isinstance(value, bool):
-        raise _config_error(path, attr, value, unit, allowed)
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise _config_error(path, attr, value, unit, allowed) from None
-    below = x <= lo if lo_open else x < lo
-    above = x >= hi if hi_open else x > hi
-    if not math.isfinite(x) or below or above:
-        raise _config_error(path, attr, value, unit, allowed)
-    return x
+    return check_range(f'safety.{path} ({attr})', value, unit, lo, hi,
+                       not lo_open, not hi_open, error=SafetyConfigError)
 
 
 def _per_joint_values(path: str, attr: str, value: Any, unit: str,

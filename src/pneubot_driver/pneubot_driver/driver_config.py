@@ -28,6 +28,7 @@ import numpy as np
 import yaml
 
 from pneubot_driver.calibration import ForceCalibration, JointCalibration, JointCalibrations
+from pneubot_common.checks import check_range
 from pneubot_common.errors import ConfigError
 from pneubot_driver.errors import DriverConfigError
 from pneubot_driver.modbus_backend import DATA_TYPES, ModbusConfig, WatchdogConfig
@@ -469,9 +470,8 @@ def check_value(s: ParamSpec, value) -> None:
         want = 'a list'
     if not ok:
         raise DriverConfigError(f'{s.name} = {value!r}{unit}: allowed {want}')
-    if s.lo is not None and kind in ('int', 'float') and not s.lo <= value <= s.hi:
-        raise DriverConfigError(f'{s.name} = {value!r}{unit}: allowed range '
-                                f'[{s.lo:g}, {s.hi:g}]{unit}')
+    if s.lo is not None and kind in ('int', 'float'):
+        check_range(s.name, value, s.unit, s.lo, s.hi, error=DriverConfigError)
     if s.choices and value not in s.choices:
         raise DriverConfigError(f'{s.name} = {value!r}: allowed one of '
                                 f'{list(s.choices)}')

@@ -36,7 +36,6 @@ array([5.])
 from __future__ import annotations
 
 import logging
-import math
 import re
 import socket
 import time
@@ -45,6 +44,7 @@ from typing import Sequence
 
 import numpy as np
 
+from pneubot_common.checks import is_finite_number
 from pneubot_driver.backend import AnalogBackend, AnalogSample
 from pneubot_driver.errors import DriverConfigError
 
@@ -161,7 +161,7 @@ class ModbusConfig:
             if isinstance(value, bool) or not isinstance(value, int) \
                     or not lo <= value <= hi:
                 raise _err(path, value, '', f'integer range [{lo}, {hi}]')
-        if not _finite(self.timeout_s) or not 0.001 <= self.timeout_s <= 1.0:
+        if not is_finite_number(self.timeout_s) or not 0.001 <= self.timeout_s <= 1.0:
             raise _err('modbus.timeout', self.timeout_s, 's', 'range [0.001, 1] s')
         if self.data_type not in DATA_TYPES:
             raise _err('modbus.data_type', self.data_type, '',
@@ -183,9 +183,9 @@ class ModbusConfig:
                     wd.time_register > 65535:
                 raise _err('modbus.watchdog.time_register', wd.time_register,
                            '', 'integer range [-1, 65535] (-1: no watchdog)')
-            if not _finite(wd.time_s) or not 0.0 < wd.time_s <= 60.0:
+            if not is_finite_number(wd.time_s) or not 0.0 < wd.time_s <= 60.0:
                 raise _err('modbus.watchdog.time', wd.time_s, 's', 'range (0, 60] s')
-            if not _finite(wd.time_unit_s) or not 0.0 < wd.time_unit_s <= 10.0:
+            if not is_finite_number(wd.time_unit_s) or not 0.0 < wd.time_unit_s <= 10.0:
                 raise _err('modbus.watchdog.time_unit', wd.time_unit_s, 's',
                            'range (0, 10] s per count')
             counts = wd.time_s / wd.time_unit_s
@@ -204,7 +204,7 @@ class ModbusConfig:
             volts = getattr(self, f'{name}_volts')
             for path, pair in ((f'modbus.{name}_counts', counts),
                                (f'modbus.{name}_volts', volts)):
-                if len(pair) != 2 or not all(_finite(x) for x in pair):
+                if len(pair) != 2 or not all(is_finite_number(x) for x in pair):
                     raise _err(path, pair, '', 'two finite numbers [lo, hi]')
             if counts[0] == counts[1]:
                 raise _err(f'modbus.{name}_counts', counts, 'counts',
@@ -216,13 +216,6 @@ class ModbusConfig:
                     raise _err(f'modbus.{name}_counts', counts, 'counts',
                                f'within the {self.data_type} range '
                                f'[{lo_c:g}, {hi_c:g}]')
-
-
-def _finite(x) -> bool:
-    try:
-        return not isinstance(x, bool) and math.isfinite(float(x))
-    except (TypeError, ValueError):
-        return False
 
 
 def _check_registers(path: str, regs: Sequence, n: int, what: str,

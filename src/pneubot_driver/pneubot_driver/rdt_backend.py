@@ -36,7 +36,6 @@ silent for ``rdt.timeout`` raises :class:`~pneubot_driver.backend.BackendError`.
 
 from __future__ import annotations
 
-import math
 import select
 import socket
 import struct
@@ -46,6 +45,7 @@ from typing import Optional
 
 import numpy as np
 
+from pneubot_common.checks import is_finite_number
 from pneubot_driver.backend import BackendError, ForceBackend, ForceSample
 from pneubot_driver.errors import DriverConfigError
 
@@ -108,11 +108,11 @@ class RdtConfig:
         for name, unit in (('counts_per_force', 'counts/N'),
                            ('counts_per_torque', 'counts/(N*m)')):
             value = getattr(self, name)
-            if isinstance(value, bool) or not _positive(value):
+            if isinstance(value, bool) or not (is_finite_number(value) and 0.0 < float(value) <= 1e9):
                 raise DriverConfigError(
                     f'rdt.{name} = {value!r} {unit}: allowed range (0, 1e9] '
                     f'{unit} (from the sensor\'s configuration page)')
-        if isinstance(self.timeout_s, bool) or not _finite(self.timeout_s) or \
+        if isinstance(self.timeout_s, bool) or not is_finite_number(self.timeout_s) or \
                 not 0.001 <= self.timeout_s <= 5.0:
             raise DriverConfigError(f'rdt.timeout = {self.timeout_s!r} s: allowed '
                                     'range [0.001, 5] s')
@@ -120,17 +120,6 @@ class RdtConfig:
         if isinstance(m, bool) or not isinstance(m, int) or not 0 <= m <= 0xFFFFFFFF:
             raise DriverConfigError(f'rdt.status_error_mask = {m!r}: allowed '
                                     'integer range [0, 4294967295]')
-
-
-def _finite(x) -> bool:
-    try:
-        return math.isfinite(float(x))
-    except (TypeError, ValueError):
-        return False
-
-
-def _positive(x) -> bool:
-    return _finite(x) and 0.0 < float(x) <= 1e9
 
 
 class RdtBackend(ForceBackend):

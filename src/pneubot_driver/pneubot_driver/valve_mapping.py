@@ -27,12 +27,12 @@ No ROS here.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
+from pneubot_common.checks import is_finite_number
 from pneubot_driver.errors import DriverConfigError
 
 __all__ = ['ValvePair', 'ValveMapping', 'VALVE_INPUT_RANGE_V']
@@ -71,7 +71,7 @@ class ValvePair:
         lo_ok, hi_ok = VALVE_INPUT_RANGE_V
         for name in ('v_min', 'v_max', 'v_eq', 'gain'):
             value = getattr(self, name)
-            if isinstance(value, bool) or not _finite(value):
+            if isinstance(value, bool) or not is_finite_number(value):
                 raise DriverConfigError(f'{base}.{name} = {value!r}: allowed a '
                                         'finite number')
         for name in ('v_min', 'v_max'):
@@ -94,13 +94,6 @@ class ValvePair:
             raise DriverConfigError(f'{base}.retract = {self.retract!r}: allowed an '
                                     'output channel other than valves.'
                                     f'{self.joint}.extend')
-
-
-def _finite(x) -> bool:
-    try:
-        return math.isfinite(float(x))
-    except (TypeError, ValueError):
-        return False
 
 
 class ValveMapping:

@@ -43,12 +43,13 @@ import numpy as np
 import pinocchio as pin
 import yaml
 
+from pneubot_common.errors import ConfigError
 from pneubot_description.model import JOINT_NAMES, RobotModel
 
 __all__ = ['PlantConfig', 'Plant', 'SensorSample', 'SimConfigError', 'load_plant_config']
 
 
-class SimConfigError(ValueError):
+class SimConfigError(ConfigError):
     """A simulator parameter out of range (the message names it, its unit and range)."""
 
 
