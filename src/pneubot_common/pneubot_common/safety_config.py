@@ -3,7 +3,8 @@
 ROS-free. :class:`SafetyConfig` holds every setting of :mod:`pneubot_common.safety`, each
 checked with an error that names its YAML path, its attribute, the value, the unit and
 the allowed range; ``SafetyConfig.from_dict`` reads ``config/safety.yaml``. The sim and
-the driver declare their ``timeouts.*`` and ``limits.*`` parameters from it
+the driver declare their ``timeouts.*`` and ``limits.*`` parameters from one table,
+:func:`parameter_specs`, and read them back with :func:`with_parameters`
 (docs/design.md, "Safety").
 """
 
@@ -18,7 +19,7 @@ import numpy as np
 from pneubot_common.checks import check_range
 from pneubot_common.errors import SafetyConfigError
 
-__all__ = ['TaskWorkspace', 'SafetyConfig']
+__all__ = ['TaskWorkspace', 'SafetyConfig', 'SafetyParameter', 'parameter_specs', 'with_parameters']
 
 PerJoint = Union[float, Sequence[float]]
 
@@ -272,3 +273,92 @@ class SafetyConfig:
         config = cls(**kwargs)
         config.validate()
         return config
+
+
+# ---------------------------------------------------------------------------
+# The ROS parameters both the sim and the driver declare
+# ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SafetyParameter:
+    """One ``timeouts.*`` or ``limits.*`` parameter of a node that runs the supervisor.
+
+    Attributes
+    ----------
+    name : str
+        Parameter name, the YAML path of ``config/safety.yaml`` (``timeouts.command``).
+    attr : str
+        The :class:`SafetyConfig` attribute it sets (``command_timeout_s``).
+    default : float or int
+        The value of that attribute in the config the table was built from.
+    unit : str
+        Unit of the value (``s``, ``N``, ``cycles``).
+    lo, hi : float
+        Range the parameter descriptor declares, inclusive.
+    description : str
+        What the value means, without unit or range (each node adds those its own way).
+    integer : bool
+        An integer parameter (IntegerRange), else a double.
+    """
+
+    name: str
+    attr: str
+    default: Union[float, int]
+    unit: str
+    lo: float
+    hi: float
+    description: str
+    integer: bool = False
+
+
+# name, unit, declared range, description; the attribute comes from _YAML_KEYS.
+_PARAMETERS = (
+    ('timeouts.command', 's', 0.001, 1.0, 'longest gap between valve commands; a longer one latches a stop'),
+    ('timeouts.demand', 's', 0.001, 1.0, 'oldest joint demand a command may use; an older one latches a stop'),
+    ('timeouts.sensor', 's', 0.001, 1.0, 'oldest own joint and force sample that counts as fresh; '
+                                         'sensors silent longer latch a stop'),
+    ('timeouts.late_cycles', 'cycles', 1, 1000, 'late control cycles in a row that latch a stop'),
+    ('limits.force', 'N', 1.0, 500.0, 'ceiling on the measured force magnitude'),
+    ('limits.stop_time', 's', 0.001, 2.0, 'ramp time of the controlled stop to the float state'),
+)
+
+
+def parameter_specs(config: Optional[SafetyConfig] = None) -> tuple:
+    """The ``timeouts.*`` and ``limits.*`` parameters, defaults from ``config``.
+
+    Parameters
+    ----------
+    config : SafetyConfig, optional
+        Where the defaults come from (the node's ``safety_config_file``);
+        ``SafetyConfig()`` when None.
+
+    Returns
+    -------
+    tuple of SafetyParameter
+        In declaration order.
+
+    Example
+    -------
+    >>> [(s.name, s.default, s.unit) for s in parameter_specs()][:2]
+    [('timeouts.command', 0.05, 's'), ('timeouts.demand', 0.05, 's')]
+    """
+    config = config or SafetyConfig()
+    specs = []
+    for name, unit, lo, hi, text in _PARAMETERS:
+        attr = _YAML_KEYS[tuple(name.split('.'))]
+        default = getattr(config, attr)
+        specs.append(SafetyParameter(name, attr, default, unit, lo, hi, text,
+                                     integer=isinstance(default, (int, np.integer))
+                                     and not isinstance(default, bool)))
+    return tuple(specs)
+
+
+def with_parameters(config: SafetyConfig, values: Mapping[str, Any]) -> SafetyConfig:
+    """A copy of ``config`` with the parameters of :func:`parameter_specs` set from
+    ``values`` (parameter name -> value; names not given keep their value).  Not
+    validated: the caller validates, knowing the joint count."""
+    changes = {}
+    for name, unit, lo, hi, text in _PARAMETERS:
+        if name in values:
+            changes[_YAML_KEYS[tuple(name.split('.'))]] = values[name]
+    return dataclasses.replace(config, **changes)

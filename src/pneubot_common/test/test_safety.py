@@ -717,3 +717,17 @@ def test_output_always_finite_and_in_range(ops, float_out, u_min, u_max):
             sup.stop()
         else:
             sup.reset(t)
+
+
+def test_parameter_table_defaults_come_from_the_config_and_set_it_back():
+    from pneubot_common.safety_config import parameter_specs, with_parameters
+    base = SafetyConfig(force_limit_n=40.0, late_cycles=4)
+    specs = {s.name: s for s in parameter_specs(base)}
+    assert list(specs) == ['timeouts.command', 'timeouts.demand', 'timeouts.sensor',
+                           'timeouts.late_cycles', 'limits.force', 'limits.stop_time']
+    assert (specs['limits.force'].default, specs['limits.force'].unit) == (40.0, 'N')
+    assert specs['timeouts.late_cycles'].integer and not specs['limits.force'].integer
+    assert (specs['limits.stop_time'].lo, specs['limits.stop_time'].hi) == (0.001, 2.0)
+    changed = with_parameters(base, {'timeouts.command': 0.2, 'limits.stop_time': 0.5})
+    assert (changed.command_timeout_s, changed.stop_time_s, changed.force_limit_n) == (0.2, 0.5, 40.0)
+    assert base.command_timeout_s == 0.05                      # a copy: the base is unchanged

@@ -34,6 +34,7 @@ from pneubot_driver.errors import DriverConfigError
 from pneubot_driver.modbus_backend import DATA_TYPES, ModbusConfig, WatchdogConfig
 from pneubot_driver.rdt_backend import RdtConfig
 from pneubot_common.safety import SafetyConfig
+from pneubot_common.safety_config import parameter_specs as safety_parameter_specs, with_parameters
 from pneubot_driver.valve_mapping import ValveMapping, ValvePair
 
 __all__ = ['ParamSpec', 'parameter_specs', 'check_value', 'DriverConfig',
@@ -204,19 +205,9 @@ def parameter_specs(joints: Sequence[str] = DEFAULT_JOINTS,
         S('safety_config_file', '', '', 'safety thresholds shared with the simulator '
           "('': the installed config/safety.yaml); the values below override it",
           read_only=True),
-        S('timeouts.command', d.command_timeout_s, 's', 'longest gap between valve '
-          'commands', 0.001, 1.0),
-        S('timeouts.demand', d.demand_timeout_s, 's', 'oldest joint demand a '
-          'command may use', 0.001, 1.0),
-        S('timeouts.sensor', d.sensor_timeout_s, 's', 'oldest own joint and force '
-          'sample that counts as fresh', 0.001, 1.0),
-        S('timeouts.late_cycles', d.late_cycles, 'cycles', 'late cycles in a row '
-          'that latch', 1, 1000),
-        S('limits.force', d.force_limit_n, 'N', 'ceiling on the measured force '
-          'magnitude', 1.0, 500.0),
-        S('limits.stop_time', d.stop_time_s, 's', 'ramp time of the controlled '
-          'stop to the float state', 0.001, 2.0),
     ]
+    specs += [S(p.name, p.default, p.unit, p.description, p.lo, p.hi)
+              for p in safety_parameter_specs(d)]
     return specs
 
 
@@ -265,14 +256,6 @@ def load_safety_file(path: str = '') -> SafetyConfig:
         return SafetyConfig.from_dict(data)
     except ConfigError as exc:
         raise DriverConfigError(f'safety_config_file = {path!r}: {exc}') from None
-
-
-_SAFETY_PARAMS = {'timeouts.command': 'command_timeout_s',
-                  'timeouts.demand': 'demand_timeout_s',
-                  'timeouts.sensor': 'sensor_timeout_s',
-                  'timeouts.late_cycles': 'late_cycles',
-                  'limits.force': 'force_limit_n',
-                  'limits.stop_time': 'stop_time_s'}
 
 
 @dataclass
@@ -411,8 +394,7 @@ class DriverConfig:
                     'potentiometer (calibration.*.channel); allowed distinct '
                     'channels')
 
-        for name, attr in _SAFETY_PARAMS.items():
-            setattr(safety, attr, v[name])
+        safety = with_parameters(safety, v)
         try:
             safety.validate(n_joints=len(joints))
         except ConfigError as exc:

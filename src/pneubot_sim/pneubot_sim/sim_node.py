@@ -35,6 +35,7 @@ from pneubot_common.estimate import VelocityEstimator
 from pneubot_common.round_trip import RoundTrip
 from pneubot_common.safety import (SafetyConfig, SafetyInputs, SafetyState, SafetySupervisor,
                                    make_float_voltage, samples_fresh)
+from pneubot_common.safety_config import parameter_specs, with_parameters
 from pneubot_msgs.msg import AssistState, SafetyStatus, ValveCommand, ValveState
 from pneubot_sim.patient import TRACKING_KINDS, Patient, PatientConfig
 from pneubot_sim.plant import Plant, SimConfigError, load_plant_config
@@ -86,23 +87,12 @@ class SimNode(Node):
             base = SafetyConfig.from_dict(safety_file or {})
         except (OSError, ValueError) as exc:
             raise SimConfigError(f'safety config: {exc}') from exc
-        p('timeouts.command', base.command_timeout_s,
-          _desc('s, no valve command this long latches a stop', 0.001, 1.0, read_only=True))
-        p('timeouts.demand', base.demand_timeout_s,
-          _desc('s, a command built on an older joint demand latches a stop', 0.001, 1.0, read_only=True))
-        p('timeouts.sensor', base.sensor_timeout_s,
-          _desc('s, own sensors silent this long latch a stop', 0.001, 1.0, read_only=True))
-        p('timeouts.late_cycles', base.late_cycles,
-          _desc('late cycles in a row that latch a stop', 1, 1000, read_only=True, integer=True))
-        p('limits.force', base.force_limit_n, _desc('N, measured force ceiling', 1.0, 500.0, read_only=True))
-        p('limits.stop_time', base.stop_time_s, _desc('s, ramp time into the safe state', 0.001, 2.0, read_only=True))
+        specs = parameter_specs(base)
+        for spec in specs:
+            p(spec.name, spec.default, _desc(f'{spec.unit}, {spec.description}', spec.lo, spec.hi,
+                                             read_only=True, integer=spec.integer))
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
-        base.command_timeout_s = gp('timeouts.command')
-        base.demand_timeout_s = gp('timeouts.demand')
-        base.sensor_timeout_s = gp('timeouts.sensor')
-        base.late_cycles = gp('timeouts.late_cycles')
-        base.force_limit_n = gp('limits.force')
-        base.stop_time_s = gp('limits.stop_time')
+        base = with_parameters(base, {spec.name: gp(spec.name) for spec in specs})
         base.validate()
 
         self.model = RobotModel.load()
