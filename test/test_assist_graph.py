@@ -9,8 +9,7 @@ after the second movement wins: the next update starts from it.
 """
 import re
 
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
+from pneubot_common.node_support import latched_qos
 from pneubot_msgs.msg import AdmittanceState, AssistState, ValveCommand
 from pneubot_session.graph import GraphWatcher
 from pneubot_session.launcher import runner_command
@@ -34,8 +33,7 @@ def test_assistance_adapts_k_once_per_movement_and_a_manual_change_wins(launcher
     w = GraphWatcher('test_assist_graph', context=ros_context)
     states, stiffness = [], []
     w.node.create_subscription(AssistState, 'assist/state', states.append,
-                               QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                                          durability=DurabilityPolicy.TRANSIENT_LOCAL))
+                               latched_qos(depth=100))
     w.node.create_subscription(AdmittanceState, 'admittance/state',
                                lambda m: stiffness.append(tuple(m.stiffness)), 100)
 

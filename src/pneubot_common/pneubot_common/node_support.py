@@ -67,10 +67,14 @@ CONTROL_DEPTH = 10          # KEEP_LAST depth of the control path's subscription
 SAMPLE_HISTORY_S = 1.0      # s of samples a per-sample topic's publisher keeps (docs/design.md, "QoS")
 
 
-def latched_qos():
-    """RELIABLE, KEEP_LAST 1, TRANSIENT_LOCAL: /safety/status and /robot_description."""
+def latched_qos(depth=1):
+    """RELIABLE, KEEP_LAST ``depth`` (1), TRANSIENT_LOCAL: /safety/status, /robot_description, /assist/state.
+
+    The one latched profile of the graph (docs/design.md, "QoS"); a subscriber that wants
+    every update rather than the last one passes a larger ``depth``.
+    """
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 

@@ -11,13 +11,13 @@ import time
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
+
+from pneubot_common.node_support import latched_qos
 
 __all__ = ['GraphWatcher', 'LATCHED']
 
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATCHED = latched_qos()      # the graph's latched profile, for subscribers from outside
 
 
 class GraphWatcher:

@@ -26,7 +26,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pneubot_common.node_support import stamp_from_ns
+from pneubot_common.node_support import latched_qos, stamp_from_ns
 
 from .bags import BagError, SessionReader, resolve_bag, stamp_to_ns
 
@@ -155,9 +155,8 @@ class Replayer:
             cls = message_class(msgtype)
             if cls is None:
                 raise ReplayError(f'{topic}: its type {msgtype} is not installed in this workspace')
-            profile = q.QoSProfile(depth=1 if latched else 10, reliability=q.ReliabilityPolicy.RELIABLE,
-                                   durability=(q.DurabilityPolicy.TRANSIENT_LOCAL if latched
-                                               else q.DurabilityPolicy.VOLATILE))
+            profile = latched_qos() if latched else q.QoSProfile(
+                depth=10, reliability=q.ReliabilityPolicy.RELIABLE, durability=q.DurabilityPolicy.VOLATILE)
             self.pubs[topic] = node.create_publisher(cls, topic, profile)
         self.Clock = Clock
         self.clock_pub = node.create_publisher(Clock, '/clock', 10)
