@@ -30,9 +30,9 @@ from pneubot_admittance.errors import AdmittanceConfigError, AdmittanceInputErro
 from pneubot_admittance.impedance import AXES, DEFAULT_MAX_POLE_HZ, MINIMUM_USABLE, PARAMETER_SPECS, AxisImpedance
 from pneubot_description.errors import ModelConfigError, UnreachableError
 from pneubot_description.model import JOINT_NAMES, RobotModel
-from pneubot_common.node_support import (CONTROL_DEPTH, create_draining_subscription, drain, latched_qos,
-                                              parameter_descriptor as _desc, run_node, sample_depth,
-                                              stamp_to_ns as _stamp_ns)
+from pneubot_common.node_support import (CONTROL_DEPTH, JointStateInput, Refusals, create_draining_subscription,
+                                         drain, latched_qos, parameter_descriptor as _desc, run_node, sample_depth,
+                                         stamp_to_ns as _stamp_ns)
 from pneubot_msgs.msg import AdmittanceState, SafetyStatus
 
 STALE_SAMPLES = 3              # wrench periods without a usable sample before the state says stale
@@ -82,12 +82,13 @@ class AdmittanceNode(Node):
 
         self.q, self.q_stamp_ns = None, None     # latest measured joint angles (rad) and their stamp
         self.pending_wrench = None       # a wrench waiting for the joint states of its sample
-        self.refused_count = 0           # input messages refused since start (AdmittanceState.refused_count)
-        self.warned = {}                 # kind of refusal -> wall ns of its last warning
         self.reference_arrival = None    # ROS time of the last therapy/reference
         self.last_state = self.last_wrench_ros = self.last_wrench_wall = None
         self.wrench_stale = False
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
+        # Input messages refused since start (AdmittanceState.refused_count), one warning per kind per period.
+        self.refusals = Refusals(self.get_logger(), lambda: self.wall.now().nanoseconds, WARN_PERIOD_S)
+        self.joint_input = JointStateInput(JOINT_NAMES, self.model.lower, self.model.upper, self.refusals)
         self.stale_wall_s = STALE_WALL_LOCKSTEP_S if self.get_parameter('use_sim_time').value else STALE_WALL_S
 
         depth = sample_depth(gp('rate_hz'))
@@ -120,27 +121,9 @@ class AdmittanceNode(Node):
                               lambda self, value: setattr(self.rule, 'anchor_pending', bool(value)))
 
     # ------------------------------------------------------------------ inputs
-    def _refuse(self, key, text):
-        """Count a refused input message and log why (throttled per kind)."""
-        self.refused_count += 1
-        self._warn(key, f'{text} ({self.refused_count} refused since start)')
-
-    def _warn(self, key, text):
-        now = self.wall.now().nanoseconds
-        if now - self.warned.get(key, -(1 << 62)) > WARN_PERIOD_S * 1e9:
-            self.warned[key] = now
-            self.get_logger().warning(text)
-
     def _on_joint_states(self, msg):
-        try:
-            idx = [msg.name.index(j) for j in JOINT_NAMES]
-            q = self.rule.check_joint_angles([msg.position[i] for i in idx])
-        except AdmittanceInputError as err:          # (a ValueError: before the names' case)
-            self._refuse('joint_angles', f'joint_states refused: {err}')
-            return
-        except (ValueError, IndexError):
-            self._refuse('joint_names', f'joint_states refused: names {list(msg.name)} with {len(msg.position)} '
-                                        f'positions; need {list(JOINT_NAMES)}')
+        q = self.joint_input.parse(msg)
+        if q is None:
             return
         self.q, self.q_stamp_ns = q, _stamp_ns(msg.header.stamp)
         pending = self.pending_wrench
@@ -151,14 +134,14 @@ class AdmittanceNode(Node):
     def _on_wrench(self, msg):
         drain(self.sub_joints, self._on_joint_states)   # the joint states that came before this wrench
         if msg.header.frame_id not in SENSOR_FRAMES:
-            self._refuse('wrench_frame', f'ft_sensor/wrench in frame {msg.header.frame_id!r} refused: '
-                                         'expected ft_sensor')
+            self.refusals.refuse('wrench_frame', f'ft_sensor/wrench in frame {msg.header.frame_id!r} refused: '
+                                                 'expected ft_sensor')
             return
         f = msg.wrench.force
         try:
             self.rule.check_wrench((f.x, f.y, f.z))
         except AdmittanceInputError as err:
-            self._refuse('wrench', f'ft_sensor/wrench refused: {err}')
+            self.refusals.refuse('wrench', f'ft_sensor/wrench refused: {err}')
             return
         if self.q is not None and self.q_stamp_ns >= _stamp_ns(msg.header.stamp):
             self._update(msg)
@@ -178,7 +161,7 @@ class AdmittanceNode(Node):
                 raise AdmittanceInputError(f'frame {msg.header.frame_id!r}: expected task')
             self.rule.set_reference(xy)
         except AdmittanceInputError as err:
-            self._refuse('reference', f'therapy/reference ({xy[0]}, {xy[1]}) m refused: {err}')
+            self.refusals.refuse('reference', f'therapy/reference ({xy[0]}, {xy[1]}) m refused: {err}')
             return
         self.reference_arrival = self.get_clock().now()
 
@@ -193,7 +176,7 @@ class AdmittanceNode(Node):
         try:
             step = self.rule.update(self.q, (f.x, f.y, f.z))
         except AdmittanceInputError as err:
-            self._refuse('sample', f'ft_sensor/wrench sample refused: {err}')
+            self.refusals.refuse('sample', f'ft_sensor/wrench sample refused: {err}')
             return
         except UnreachableError as err:   # non-finite input only; never expected here
             self.get_logger().error(f'no joint demand for this sample: {err}', throttle_duration_sec=2.0)
@@ -222,7 +205,7 @@ class AdmittanceNode(Node):
     def _publish_state(self, stamp, step):
         s = self.msg_state
         s.header.stamp = stamp
-        s.refused_count = self.refused_count
+        s.refused_count = self.refusals.count
         s.reference.x, s.reference.y = step.reference_xy.tolist()
         s.offset.x, s.offset.y = step.offset_xy.tolist()
         s.commanded.x, s.commanded.y = step.commanded_xy.tolist()

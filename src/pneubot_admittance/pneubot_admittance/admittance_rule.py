@@ -70,14 +70,13 @@ from pneubot_admittance.conditioning import ForceConditioner, SensorFrameTare, s
 from pneubot_admittance.errors import AdmittanceConfigError, AdmittanceInputError, ForceInputError
 from pneubot_admittance.impedance import AXES, DEFAULT_MAX_POLE_HZ, PARAMETER_SPECS, ImpedanceFilter
 from pneubot_admittance.mapping import TaskMapping
+from pneubot_common.joint_input import ANGLE_MARGIN_RAD, JointAngleCheck
 
 __all__ = [
     'ANGLE_MARGIN_RAD', 'MAX_FORCE_N', 'IMPEDANCE_PARAMETERS', 'FORCE_PARAMETERS',
     'AdmittanceStep', 'AdmittanceRule',
 ]
 
-ANGLE_MARGIN_RAD = 0.5
-"""rad: a measured angle this far beyond a joint limit is refused (a sensor fault)."""
 MAX_FORCE_N = 1000.0
 """N per sensor axis: beyond any reading of the robot's sensor (limits.force is 60 N)."""
 IMPEDANCE_PARAMETERS = tuple(f'{q}.{a}' for q in PARAMETER_SPECS for a in AXES)
@@ -181,9 +180,8 @@ class AdmittanceRule:
         self.mapping = mapping if mapping is not None else TaskMapping(model, joint1_rad)
         self.sensor_tare = SensorFrameTare(max(2, int(round(float(tare_window_s) / self.dt_s))),
                                            self.conditioner.still_threshold_n)
-        # Plain floats: the checks run on every sample, and scalar tests are cheaper than numpy's.
-        self._q_bounds = [(float(lo) - ANGLE_MARGIN_RAD, float(hi) + ANGLE_MARGIN_RAD)
-                          for lo, hi in zip(model.lower, model.upper)]
+        self._angles = JointAngleCheck(model.joint_names, model.lower, model.upper, ANGLE_MARGIN_RAD,
+                                       error=AdmittanceInputError)
         self.reference = None            # task (x, y) in force, m
         self.anchor_pending = True       # re-anchor the reference at the measured end-point
         self.q_demand = None             # previous joint demand, rad (seeds the nearest-point search)
@@ -192,16 +190,7 @@ class AdmittanceRule:
     # ------------------------------------------------------------------ input checks
     def check_joint_angles(self, q):
         """q (3,) rad as an array, or AdmittanceInputError naming the joint and the allowed range."""
-        q = _vector(q, 3, 'q', 'rad', 'joint1, joint2, joint3')
-        values = q.tolist()
-        if not all(math.isfinite(v) for v in values):
-            raise AdmittanceInputError(f'q = {values} rad: not finite')
-        for name, v, (lo, hi) in zip(self.model.joint_names, values, self._q_bounds):
-            if not lo <= v <= hi:
-                raise AdmittanceInputError(
-                    f'q: {name} = {v:.6g} rad, outside [{lo:.3f}, {hi:.3f}] rad (the joint limits '
-                    f'+- {ANGLE_MARGIN_RAD} rad: a sensor fault)')
-        return q
+        return self._angles.check(_vector(q, 3, 'q', 'rad', 'joint1, joint2, joint3'))
 
     @staticmethod
     def check_wrench(wrench_sensor):

@@ -35,8 +35,9 @@ from pneubot_admittance.mapping import TaskMapping
 from pneubot_admittance.trajectory import Trajectory, TrajectoryPlayer, load_trajectory
 from pneubot_description.errors import ModelConfigError
 from pneubot_description.model import JOINT_NAMES, RobotModel
-from pneubot_common.node_support import (CONTROL_DEPTH, drain, latched_qos, parameter_descriptor, run_node,
-                                              sample_depth, stamp_from_ns, stamp_to_ns, stamp_to_seconds)
+from pneubot_common.node_support import (CONTROL_DEPTH, JointStateInput, Refusals, drain, latched_qos,
+                                         parameter_descriptor, run_node, sample_depth, stamp_from_ns, stamp_to_ns,
+                                         stamp_to_seconds)
 from pneubot_description.paths import resource_path
 from pneubot_msgs.msg import AdmittanceState, SafetyStatus
 
@@ -80,7 +81,10 @@ class TrajectoryNode(Node):
         self.path = path
         self.player = self._new_player()
         self.endpoint = None          # measured end-point (task x, y), m
-        self.refused_count = 0        # joint_states refused since start (in the log line)
+        # joint_states refused since start (in the log line), one warning per kind every 2 s (steady clock)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        refusals = Refusals(self.get_logger(), lambda: steady.now().nanoseconds)
+        self.joint_input = JointStateInput(JOINT_NAMES, self.model.lower, self.model.upper, refusals)
         self.safety_state = None
         self.last_t = None
 
@@ -123,21 +127,8 @@ class TrajectoryNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def _on_joint_states(self, msg):
-        try:
-            q = np.array([msg.position[msg.name.index(j)] for j in JOINT_NAMES], dtype=float)
-        except (ValueError, IndexError):
-            self.refused_count += 1
-            self.get_logger().warning(f'joint_states: names {list(msg.name)} with {len(msg.position)} '
-                                      f'positions; need {list(JOINT_NAMES)} ({self.refused_count} refused '
-                                      'since start)', throttle_duration_sec=2.0)
-            return
-        margin = 0.5   # rad: an angle this far beyond a joint limit (or not finite) is a sensor fault
-        if not np.all(np.isfinite(q)) or np.any(q < self.model.lower - margin) or \
-                np.any(q > self.model.upper + margin):
-            self.refused_count += 1
-            self.get_logger().warning(f'joint_states: refused angles {q.tolist()} rad (not finite, or beyond '
-                                      f'the joint limits by more than {margin} rad; {self.refused_count} '
-                                      'refused since start)', throttle_duration_sec=2.0)
+        q = self.joint_input.parse(msg)      # None: refused (names, not finite, beyond the limits)
+        if q is None:
             return
         self.endpoint = self.model.fk(q)
         if self.event_driven:

@@ -1,11 +1,9 @@
-"""Glue shared by the pneubot nodes: parameter descriptors, stamps, and ``main``.
+"""Glue shared by the pneubot nodes: parameter descriptors, stamps, QoS, input refusals and ``main``.
 
-The only ROS-side module of pneubot_description, kept here because every
-node package depends on this one; it holds what the nodes of pneubot_sim,
-pneubot_control and pneubot_admittance would otherwise each repeat.  The
-rest of pneubot_description (the model, paths, errors) stays ROS-free: rclpy
-and the message packages are imported inside the functions that need them,
-so importing this module, or ``pneubot_description.model``, never needs them.
+The one ROS-side module of pneubot_common, which every node package depends on; it
+holds what the nodes of pneubot_sim, pneubot_driver, pneubot_control and
+pneubot_admittance would otherwise each repeat.  rclpy and the message packages are
+imported inside the functions that need them, so importing this module never needs them.
 
 Example
 -------
@@ -17,10 +15,13 @@ import math
 import os
 import sys
 
+from pneubot_common.joint_input import ANGLE_MARGIN_RAD, JointAngleCheck, JointInputError, JointNamesError
+
 __all__ = ['parameter_descriptor', 'stamp_from_seconds', 'stamp_from_ns', 'stamp_to_seconds',
            'stamp_to_ns', 'latched_qos', 'sample_depth', 'CONTROL_DEPTH', 'runtime_settings',
            'make_executor', 'run_node', 'StopFlag', 'spin_until_stopped', 'steady_clock', 'STEADY_TIMERS',
-           'graph_environment', 'use_graph_environment', 'DDS_PROFILE', 'create_draining_subscription', 'drain']
+           'graph_environment', 'use_graph_environment', 'DDS_PROFILE', 'create_draining_subscription', 'drain',
+           'Refusals', 'JointStateInput']
 
 
 def parameter_descriptor(text, lo=None, hi=None, read_only=False, integer=False):
@@ -116,6 +117,70 @@ def create_draining_subscription(node, msg_type, topic, callback, qos, raw=False
 
     holder.append(node.create_subscription(msg_type, topic, on_message, qos, raw=raw))
     return holder[0]
+
+
+# ---------------------------------------------------------------------------------- refused input
+
+class Refusals:
+    """The input messages a node refused: one count, a warning per kind at most every ``period_s``.
+
+    Parameters
+    ----------
+    logger : rclpy logger
+        Where the warnings go.
+    now_ns : callable
+        The clock the throttle reads, ns (a node's clock or a steady wall clock).
+    period_s : float
+        Shortest time between two warnings of one kind, s.
+
+    Attributes
+    ----------
+    count : int
+        Messages refused since start (the node's ``*State.refused_count``).
+    """
+
+    def __init__(self, logger, now_ns, period_s=2.0):
+        self.logger = logger
+        self.now_ns = now_ns
+        self.period_ns = int(float(period_s) * 1e9)
+        self.count = 0
+        self.warned = {}
+
+    def refuse(self, key, text):
+        """Count one refused message and warn why, ``key`` naming the kind for the throttle."""
+        self.count += 1
+        self.warn(key, f'{text} ({self.count} refused since start)')
+
+    def warn(self, key, text):
+        """Log ``text`` unless a warning of kind ``key`` went out less than ``period_s`` ago."""
+        now = self.now_ns()
+        if now - self.warned.get(key, -(1 << 62)) > self.period_ns:
+            self.warned[key] = now
+            self.logger.warning(text)
+
+
+class JointStateInput:
+    """``joint_states`` to checked angles in the node's joint order, refusals counted in ``refusals``.
+
+    A message whose names do not give every joint, or whose angles are not finite or lie
+    further than ``margin_rad`` outside the joint limits (a sensor fault), is refused:
+    :meth:`parse` counts and logs it and returns None.
+    """
+
+    def __init__(self, joint_names, lower, upper, refusals, margin_rad=None):
+        self.check = JointAngleCheck(joint_names, lower, upper,
+                                     ANGLE_MARGIN_RAD if margin_rad is None else margin_rad)
+        self.refusals = refusals
+
+    def parse(self, msg):
+        """The angles of a JointState message (rad, numpy array), or None when refused."""
+        try:
+            return self.check.parse(msg.name, msg.position)
+        except JointNamesError as err:
+            self.refusals.refuse('joint_names', f'joint_states refused: {err}')
+        except JointInputError as err:
+            self.refusals.refuse('joint_angles', f'joint_states refused: {err}')
+        return None
 
 
 # ---------------------------------------------------------------------------------- DDS

@@ -26,12 +26,12 @@ from pneubot_control.errors import ControlConfigError
 from pneubot_control.pid import PidGains
 from pneubot_control.servo import CONTROLLERS, Demand, DemandMatcher, RstSpec, Servo, ServoConfig
 from pneubot_description.model import JOINT_NAMES, RobotModel
-from pneubot_common.node_support import (CONTROL_DEPTH, create_draining_subscription, drain, latched_qos,
-                                              parameter_descriptor as _desc, run_node, sample_depth,
-                                              stamp_to_seconds as _seconds)
+from pneubot_common.joint_input import order_by_name
+from pneubot_common.node_support import (CONTROL_DEPTH, JointStateInput, Refusals, create_draining_subscription,
+                                         drain, latched_qos, parameter_descriptor as _desc, run_node, sample_depth,
+                                         stamp_to_seconds as _seconds)
 from pneubot_msgs.msg import SafetyStatus, ServoState, ValveCommand
 
-ANGLE_MARGIN_RAD = 0.5   # rad, a measured angle this far beyond a joint limit is refused
 DEMAND_AHEAD_S = 0.05    # s, a joint demand stamped further after the newest joint state is refused
 PUBLISHER_CHECK_S = 0.5  # s (wall), how often lockstep looks again whether anyone publishes demands
 SAMPLE_MEMORY = 64       # joint-state stamps kept to count a demand's age in samples
@@ -104,8 +104,9 @@ class ServoNode(Node):
         self.last_q = None
         self.hold_q = None
         self.reset_stamp_s = None   # stamp of the first sample after the last reset (OK)
-        self.warned = {}
-        self.refused_count = 0   # input messages refused since start (ServoState.refused_count)
+        # Input messages refused since start (ServoState.refused_count), warned at most every 2 s each kind.
+        self.refusals = Refusals(self.get_logger(), lambda: self.get_clock().now().nanoseconds)
+        self.joint_input = JointStateInput(JOINT_NAMES, self.model.lower, self.model.upper, self.refusals)
         self.get_logger().info(f'pneubot_servo: {self.servo.cfg.controller} at {1 / self.dt:.0f} Hz, '
                                f'linearise {self.servo.cfg.linearise}, feed-forward {self.servo.cfg.feedforward}')
 
@@ -154,27 +155,10 @@ class ServoNode(Node):
         self.get_logger().info(f'servo reconfigured bumplessly: {names}')
 
     # ------------------------------------------------------------------ inputs
-    def _refuse(self, key, text):
-        """Count a refused input message and log why (throttled per kind)."""
-        self.refused_count += 1
-        self._warn(key, f'{text} ({self.refused_count} refused since start)')
-
-    def _warn(self, key, text):
-        now = self.get_clock().now().nanoseconds * 1e-9
-        if now - self.warned.get(key, -1e9) > 2.0:
-            self.warned[key] = now
-            self.get_logger().warning(text)
-
     @staticmethod
     def _ordered(msg, field):
-        values = getattr(msg, field)
-        if len(values) != len(msg.name):
-            return None
-        order = dict(zip(msg.name, values))
-        if any(j not in order for j in JOINT_NAMES):
-            return None
-        arr = np.array([order[j] for j in JOINT_NAMES], dtype=float)
-        return arr if np.all(np.isfinite(arr)) else None
+        arr = order_by_name(msg.name, getattr(msg, field), JOINT_NAMES)
+        return arr if arr is not None and np.all(np.isfinite(arr)) else None
 
     @property
     def latest_demand(self):
@@ -187,7 +171,7 @@ class ServoNode(Node):
     def _on_demand(self, msg):
         q_d = self._ordered(msg, 'position')
         if q_d is None:
-            self._refuse('demand', f'refused joint_demand: need finite positions for {", ".join(JOINT_NAMES)}')
+            self.refusals.refuse('demand', f'refused joint_demand: need finite positions for {", ".join(JOINT_NAMES)}')
             return
         tau = self._ordered(msg, 'effort') if len(msg.effort) else np.zeros(3)
         if tau is None:
@@ -195,7 +179,7 @@ class ServoNode(Node):
         entry = Demand(q_d, tau, _seconds(msg.header.stamp))
         refusal = self.matcher.refusal(entry)
         if refusal is not None:
-            self._refuse(*refusal)
+            self.refusals.refuse(*refusal)
             return
         released = self.matcher.add((msg.header.stamp.sec, msg.header.stamp.nanosec), entry)
         if released is not None:          # the joint states that waited for this demand (lockstep)
@@ -203,18 +187,10 @@ class ServoNode(Node):
 
     def _on_joints(self, msg):
         drain(self.sub_demand, self._on_demand)      # every demand that came, before this sample
-        q = self._ordered(msg, 'position')
+        # Missing names, NaN, or an angle far outside the joint's range (a sensor fault, which would
+        # wind up the velocity estimate and the controller state) are refused.
+        q = self.joint_input.parse(msg)
         if q is None:
-            self._refuse('joints', f'refused joint_states: need finite positions for {", ".join(JOINT_NAMES)}')
-            return
-        # An angle far outside the joint's range is a sensor fault: it would wind up the velocity
-        # estimate and the controller state (to Inf and NaN) and drive the valves on garbage.
-        lo, hi = self.model.lower - ANGLE_MARGIN_RAD, self.model.upper + ANGLE_MARGIN_RAD
-        outside = np.nonzero((q < lo) | (q > hi))[0]
-        if outside.size:
-            i = int(outside[0])
-            self._refuse('joints_range', f'refused joint_states: {JOINT_NAMES[i]} = {q[i]:.6g} rad, outside '
-                                       f'[{lo[i]:.3f}, {hi[i]:.3f}] rad (joint limits +- {ANGLE_MARGIN_RAD} rad)')
             return
         self.last_q = q
         key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
@@ -294,7 +270,7 @@ class ServoNode(Node):
         st.demand_age = [float(age)] * 3
         st.demand_clamped = [bool(c) for c in step.demand_clamped]
         st.linearise_clamped = [bool(c) for c in step.linearise_clamped]
-        st.refused_count = self.refused_count
+        st.refused_count = self.refusals.count
         self.pub_state.publish(st)
 
 
