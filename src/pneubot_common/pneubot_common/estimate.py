@@ -11,14 +11,18 @@ samples ``dt`` apart, the backward difference smoothed by an exponential
 (:math:`a = 1` is the raw difference).  For a cut-off :math:`f_c`,
 :math:`a = 1 - e^{-2 \\pi f_c \\Delta t}`, the pole of the ZOH-exact
 discretisation of :math:`\\tau \\dot y = u - y`, :math:`\\tau = 1 / (2 \\pi f_c)`
-(:meth:`VelocityEstimator.from_cutoff`); a gain held per sample, as
-``pneubot_sim`` uses, is a cut-off that scales with the rate.  The first
-sample after a start or reset has no predecessor: it only sets
-:math:`q_{k-1}`, and the estimate stays where it was (zero after a reset).
+(:meth:`VelocityEstimator.from_cutoff`).  The servo and the driver set the
+filter by its cut-off (``velocity_filter_hz``, ``loop.velocity_cutoff``, both
+:data:`DEFAULT_CUTOFF_HZ` by default); the sim holds a gain per sample
+(``VELOCITY_GAIN``), a cut-off that scales with its rate.  Samples that come
+with their own times (``update(q, t_s)``, the driver's, read when the I/O
+answers) are differenced over their real interval, :math:`a` recomputed from
+:math:`f_c` for each.  The first sample after a start or reset has no
+predecessor: it only sets :math:`q_{k-1}`, and the estimate stays where it was
+(zero after a reset).
 
-It lives in pneubot_driver, below both of its users in the dependency chain
-(description <- driver <- sim <- control), so that the sim node and the servo
-core can share one estimator.  No ROS.
+It lives in pneubot_common, below the sim, the driver and the servo core, which
+share this one estimator.  No ROS.
 
 Example
 -------
@@ -34,7 +38,10 @@ import numpy as np
 from pneubot_common.checks import check_int_range, check_range
 from pneubot_common.errors import SafetyConfigError
 
-__all__ = ['VelocityEstimator']
+__all__ = ['DEFAULT_CUTOFF_HZ', 'VelocityEstimator']
+
+DEFAULT_CUTOFF_HZ = 10.0
+"""Hz: the velocity low-pass of the servo and the driver unless configured otherwise."""
 
 
 def _check_dt(dt_s):
@@ -62,6 +69,11 @@ class VelocityEstimator:
     previous : numpy.ndarray or None
         Angles of the last sample, rad; None before the first.
         Setting ``previous = None`` and ``estimate = 0`` is :meth:`reset`.
+    previous_t_s : float or None
+        Time of the last stamped sample, s; None before one (or after an unstamped one).
+    cutoff_hz : float
+        Cut-off of the low-pass, Hz: the one asked for (:meth:`from_cutoff`), or the
+        one the gain has at ``dt_s`` (infinite for a = 1).
     """
 
     def __init__(self, dt_s, gain, n_joints):
@@ -71,32 +83,68 @@ class VelocityEstimator:
         self.n_joints = check_int_range('velocity estimate n_joints', n_joints, '', 1, error=SafetyConfigError)
         # 1 - a once, here: with a = 0.3 it is exactly 0.7, so the sim's numbers are its old ones.
         self._keep = 1.0 - self.gain
+        self.cutoff_hz = -math.log(self._keep) / (2.0 * math.pi * self.dt_s) if self._keep > 0.0 else math.inf
         self.estimate = np.zeros(self.n_joints)
         self.previous = None
+        self.previous_t_s = None
+        self._stamped = False          # from_cutoff(stamped=True): any cut-off > 0 (with_cutoff keeps it)
 
     @classmethod
-    def from_cutoff(cls, cutoff_hz, dt_s, n_joints):
-        """The estimator whose low-pass has the cut-off ``cutoff_hz`` (Hz, in (0, 1/(2 dt)))."""
+    def from_cutoff(cls, cutoff_hz, dt_s, n_joints, stamped=False):
+        """The estimator whose low-pass has the cut-off ``cutoff_hz``, Hz.
+
+        ``cutoff_hz`` must lie in (0, 1/(2 dt)) (below the Nyquist frequency of ``dt_s``),
+        unless ``stamped``: samples fed with their own times (``update(q, t_s)``) need not
+        come every ``dt_s``, and any finite cut-off > 0 is taken (the caller's own range applies).
+        """
         hz, dt = float(cutoff_hz), _check_dt(dt_s)
-        if not (math.isfinite(hz) and 0.0 < hz < 0.5 / dt):
+        if stamped:
+            hz = check_range('velocity estimate cut-off', cutoff_hz, 'Hz', 0.0, math.inf, low_inclusive=False,
+                             error=SafetyConfigError)
+        elif not (math.isfinite(hz) and 0.0 < hz < 0.5 / dt):
             raise SafetyConfigError(f'velocity estimate cut-off = {hz} Hz: allowed (0, {0.5 / dt:g}) Hz '
                                     '(below the Nyquist frequency)')
-        return cls(dt, 1.0 - math.exp(-2.0 * math.pi * hz * dt), n_joints)
+        est = cls(dt, 1.0 - math.exp(-2.0 * math.pi * hz * dt), n_joints)
+        est.cutoff_hz = hz
+        est._stamped = stamped
+        return est
 
-    def update(self, q):
-        """One sample of the angles (rad); returns the new estimate (rad/s).
+    def with_cutoff(self, cutoff_hz, dt_s=None):
+        """An estimator with the cut-off ``cutoff_hz`` (Hz) and period ``dt_s`` (s; None: this one's)
+        that carries on from this one: same estimate, same last angles and stamp."""
+        new = VelocityEstimator.from_cutoff(cutoff_hz, self.dt_s if dt_s is None else dt_s, self.n_joints,
+                                            stamped=self._stamped)
+        new.estimate, new.previous, new.previous_t_s = self.estimate, self.previous, self.previous_t_s
+        return new
+
+    def update(self, q, t_s=None):
+        """One sample of the angles (rad), taken at ``t_s`` (s) if given; returns the new estimate (rad/s).
+
+        Without ``t_s`` the samples are ``dt_s`` apart and the gain is fixed.  With it, the
+        difference is over the real interval since the last stamped sample, the gain that
+        of :attr:`cutoff_hz` over that interval; a sample not later than the last one
+        only replaces the last angles (the estimate is kept).
 
         Raises ``ValueError`` for a sample that is not ``n_joints`` angles (nothing changes).
         """
         q = np.array(q, dtype=float)
         if q.shape != (self.n_joints,):
             raise ValueError(f'velocity estimate: {q.size} angles for {self.n_joints} joints')
-        if self.previous is not None:
-            self.estimate = self._keep * self.estimate + self.gain * (q - self.previous) / self.dt_s
-        self.previous = q
+        if t_s is None:
+            if self.previous is not None:
+                self.estimate = self._keep * self.estimate + self.gain * (q - self.previous) / self.dt_s
+            self.previous, self.previous_t_s = q, None
+            return self.estimate
+        t_s = float(t_s)
+        if self.previous is not None and self.previous_t_s is not None and t_s > self.previous_t_s:
+            dt = t_s - self.previous_t_s
+            a = 1.0 - math.exp(-2.0 * math.pi * self.cutoff_hz * dt)
+            self.estimate = self.estimate + a * ((q - self.previous) / dt - self.estimate)
+        self.previous, self.previous_t_s = q, t_s
         return self.estimate
 
-    def reset(self, q=None):
-        """Restart: zero estimate; ``q`` (rad), if given, is the previous sample."""
+    def reset(self, q=None, t_s=None):
+        """Restart: zero estimate; ``q`` (rad), if given, is the previous sample, taken at ``t_s`` (s)."""
         self.estimate = np.zeros(self.n_joints)
         self.previous = None if q is None else np.array(q, dtype=float)
+        self.previous_t_s = None if q is None or t_s is None else float(t_s)

@@ -107,3 +107,30 @@ def test_a_sample_of_the_wrong_size_changes_nothing():
         est.update([1.0, 1.0])
     np.testing.assert_array_equal(est.previous, [0.0, 0.0, 0.0])
     np.testing.assert_allclose(est.update([0.01, 0.0, 0.0]), [0.5, 0.0, 0.0])
+
+
+def test_stamped_samples_are_differenced_over_their_real_interval():
+    est = VelocityEstimator.from_cutoff(10.0, DT, 1, stamped=True)
+    assert est.update([0.0], 1.0).tolist() == [0.0]                  # the first only sets the previous sample
+    a = 1.0 - math.exp(-2.0 * math.pi * 10.0 * 0.02)                 # a for the 20 ms the sample took
+    np.testing.assert_allclose(est.update([0.02], 1.02), [a * 1.0], rtol=1e-15)
+    kept = est.estimate
+    assert est.update([0.5], 1.02) is kept                          # same stamp: the estimate stays
+    np.testing.assert_allclose(est.update([0.51], 1.03), kept + (1.0 - math.exp(-2.0 * math.pi * 0.1))
+                               * ((0.51 - 0.5) / 0.01 - kept), rtol=1e-15)
+    # a stamped estimator takes a cut-off above the nominal period's Nyquist frequency
+    assert VelocityEstimator.from_cutoff(80.0, DT, 1, stamped=True).cutoff_hz == 80.0
+
+
+def test_a_new_cutoff_keeps_the_estimate_and_the_last_sample():
+    est = VelocityEstimator.from_cutoff(10.0, DT, 2)
+    for k in range(20):
+        est.update([0.01 * k, -0.02 * k])
+    slower = est.with_cutoff(1.0)
+    np.testing.assert_array_equal(slower.estimate, est.estimate)
+    np.testing.assert_array_equal(slower.previous, est.previous)
+    assert slower.cutoff_hz == 1.0 and slower.gain == pytest.approx(1.0 - math.exp(-2.0 * math.pi * 0.01))
+    before = slower.estimate.copy()
+    after = slower.update([0.20, -0.40])                               # the ramp goes on at 1, -2 rad/s
+    np.testing.assert_allclose(after, before + slower.gain * (np.array([1.0, -2.0]) - before), rtol=1e-12)
+    assert VelocityEstimator(DT, 0.3, 1).cutoff_hz == pytest.approx(-math.log(0.7) / (2.0 * math.pi * DT))

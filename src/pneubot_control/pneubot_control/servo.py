@@ -40,7 +40,7 @@ from pneubot_control.linearise import Lineariser
 from pneubot_control.pid import Pid, PidGains
 from pneubot_control.rst import RstController, design_rst
 from pneubot_control.selftune import AdaptiveRst, SelfTuneConfig
-from pneubot_common.estimate import VelocityEstimator
+from pneubot_common.estimate import DEFAULT_CUTOFF_HZ, VelocityEstimator
 
 __all__ = ['RstSpec', 'ServoConfig', 'ServoStep', 'Servo', 'CONTROLLERS', 'Demand', 'DemandMatcher']
 
@@ -83,7 +83,7 @@ class ServoConfig:
     feedforward: bool = True
     gravity_compensation: bool = True
     u_limit_v: float = 0.12
-    velocity_filter_hz: float = 10.0
+    velocity_filter_hz: float = DEFAULT_CUTOFF_HZ
     # Inverse-dynamics feed-forward of the desired motion (Servo.update's demand_velocity and
     # demand_acceleration); damping per joint in N·m·s/rad, None: the URDF's joint damping.
     dynamics_feedforward: bool = False
@@ -204,9 +204,7 @@ class Servo:
                           demand=float(self._last_demand[i] - self._origin[i]))
         if (config.velocity_filter_hz, config.dt_s) != (self.cfg.velocity_filter_hz, self.cfg.dt_s):
             # A new cut-off takes effect at once; the estimate and the last angle carry over.
-            old = self._velocity
-            self._velocity = VelocityEstimator.from_cutoff(config.velocity_filter_hz, config.dt_s, self.n)
-            self._velocity.estimate, self._velocity.previous = old.estimate, old.previous
+            self._velocity = self._velocity.with_cutoff(config.velocity_filter_hz, config.dt_s)
         if config.dynamics_damping_nm_s_per_rad != self.cfg.dynamics_damping_nm_s_per_rad:
             self._dynamics = InverseDynamicsFeedforward(self.model, config.joints,
                                                         config.dynamics_damping_nm_s_per_rad)

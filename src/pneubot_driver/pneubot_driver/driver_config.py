@@ -30,6 +30,7 @@ import yaml
 from pneubot_driver.calibration import ForceCalibration, JointCalibration, JointCalibrations
 from pneubot_common.checks import check_range
 from pneubot_common.errors import ConfigError
+from pneubot_common.estimate import DEFAULT_CUTOFF_HZ
 from pneubot_driver.errors import DriverConfigError
 from pneubot_driver.modbus_backend import DATA_TYPES, ModbusConfig, WatchdogConfig
 from pneubot_driver.rdt_backend import RdtConfig
@@ -110,7 +111,7 @@ def parameter_specs(joints: Sequence[str] = DEFAULT_JOINTS,
           0.01, 60.0),
         S('loop.late_tolerance', 0.5, 'periods', 'a cycle is late when it starts '
           'this fraction of a period after it was due', 0.05, 10.0),
-        S('loop.velocity_cutoff', 10.0, 'Hz', 'low-pass cut-off of the joint '
+        S('loop.velocity_cutoff', DEFAULT_CUTOFF_HZ, 'Hz', 'low-pass cut-off of the joint '
           'velocity estimate used by the float (safe) state', 0.1, 100.0),
         S('loop.stats_period', 10.0, 's', 'interval of the loop-period '
           'statistics in the log and on diagnostics', 0.5, 3600.0),

@@ -45,6 +45,7 @@ from pneubot_driver.backend import (AnalogBackend, BackendError, ForceBackend,
 from pneubot_driver.calibration import Tare
 from pneubot_driver.driver_config import DriverConfig
 from pneubot_driver.errors import DriverConfigError
+from pneubot_common.estimate import VelocityEstimator
 from pneubot_common.safety import (CommandVerdict, SafetyInputs, SafetyOutput,
                                    SafetySupervisor, make_float_voltage, samples_fresh)
 
@@ -168,9 +169,8 @@ class DriverCore:
         self._links = [self._reconnector(analog, self._on_analog_connected)]
         if force_backend is not None:
             self._links.append(self._reconnector(force_backend, None))
-        self._q_prev: Optional[np.ndarray] = None
-        self._t_prev: Optional[float] = None
-        self._qd = np.zeros(n)
+        # The joint velocity the float state damps, from the angles at their read times.
+        self._velocity = VelocityEstimator.from_cutoff(config.velocity_cutoff_hz, config.period_s, n, stamped=True)
         self._commanded = np.full(n, np.nan)
         self._t_joint: Optional[float] = None
         self._t_force: Optional[float] = None
@@ -348,7 +348,7 @@ class DriverCore:
                     if fs.ok:
                         self.tare.push(fs.wrench)
         now = self._clock()
-        qd = self._velocity(q, self._t_joint)
+        qd = self._joint_velocity(q, self._t_joint)
         xy = None
         if q is not None and np.all(np.isfinite(q)):
             xy = self.model.fk(q)
@@ -374,18 +374,12 @@ class DriverCore:
                            outputs_v=outputs_v, saturated=saturated | out.clamped,
                            written=written, late=late, period_s=period)
 
-    def _velocity(self, q: Optional[np.ndarray], t: Optional[float]) -> np.ndarray:
-        """Low-pass filtered difference of the angles (rad/s); 0 after a gap."""
+    def _joint_velocity(self, q: Optional[np.ndarray], t: Optional[float]) -> np.ndarray:
+        """The velocity estimate (rad/s) after the angles ``q`` read at ``t``; 0 after a gap."""
         if q is None or not np.all(np.isfinite(q)) or t is None:
-            self._q_prev, self._t_prev = None, None
-            self._qd[:] = 0.0
-            return self._qd.copy()
-        if self._q_prev is not None and t > self._t_prev:
-            dt = t - self._t_prev
-            a = 1.0 - math.exp(-2.0 * math.pi * self.config.velocity_cutoff_hz * dt)
-            self._qd += a * ((q - self._q_prev) / dt - self._qd)
-        self._q_prev, self._t_prev = q.copy(), t
-        return self._qd.copy()
+            self._velocity.reset()
+            return self._velocity.estimate
+        return self._velocity.update(q, t)
 
 
 def _volts(v: np.ndarray) -> str:
