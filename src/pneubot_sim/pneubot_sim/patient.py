@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pneubot_common.checks import check_range
 from pneubot_sim.plant import SimConfigError
 
 __all__ = ['PatientConfig', 'Patient', 'PATIENT_KINDS', 'TRACKING_KINDS', 'EFFORT_DEFAULTS']
@@ -92,9 +93,7 @@ class PatientConfig:
                                    ('ramp_s', 0.0, 60.0, 's'), ('start_s', 0.0, 1e6, 's'),
                                    ('arm_stiffness_n_per_m', 0.0, 5000.0, 'N/m'),
                                    ('arm_damping_n_s_per_m', 0.0, 1000.0, 'N·s/m')):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and lo <= v <= hi):
-                raise SimConfigError(f'patient {name} = {v!r} {unit}: allowed [{lo}, {hi}]')
+            check_range(f'patient {name}', getattr(self, name), unit, lo, hi, error=SimConfigError)
         a0, a1, tau = self.effort_settings()
         for name, v, lo, hi, unit in (('damping_n_s_per_m', self.damping_n_s_per_m, 0.0, 1000.0, 'N·s/m'),
                                       ('track_stiffness_n_per_m', self.track_stiffness_n_per_m, 0.0, 5000.0, 'N/m'),
@@ -105,8 +104,7 @@ class PatientConfig:
                                       ('session_s', self.session_s, 0.0, 1e6, 's'),
                                       ('slack_k_full_n_per_m', self.slack_k_full_n_per_m, 0.0, 500.0, 'N/m'),
                                       ('slack_k_none_n_per_m', self.slack_k_none_n_per_m, 0.0, 500.0, 'N/m')):
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
-                raise SimConfigError(f'patient {name} = {v!r} {unit}: allowed [{lo:g}, {hi:g}]')
+            check_range(f'patient {name}', v, unit, lo, hi, error=SimConfigError)
         if self.slack_k_none_n_per_m <= self.slack_k_full_n_per_m:
             raise SimConfigError(f'patient slack_k_none_n_per_m = {self.slack_k_none_n_per_m!r} N/m must be above '
                                  f'slack_k_full_n_per_m = {self.slack_k_full_n_per_m!r} N/m')
