@@ -3,5 +3,6 @@
 ROS-free: ``safety`` and ``safety_config`` (the supervisor before the valves and its settings),
 ``estimate`` (the velocity estimate), ``round_trip`` (sample-to-command timing), ``realtime``
 (SCHED_FIFO and locked memory), ``checks`` (the range checks every package's settings use),
-``errors``. The one rclpy-side module is ``node_support``.
+``joint_input`` (joint angles by name within the limits' margin), ``errors``. The one rclpy-side
+module is ``node_support``.
 """
