@@ -28,11 +28,14 @@ import numpy as np
 import yaml
 
 from pneubot_driver.calibration import ForceCalibration, JointCalibration, JointCalibrations
+from pneubot_common.checks import check_range
 from pneubot_common.errors import ConfigError
+from pneubot_common.estimate import DEFAULT_CUTOFF_HZ
 from pneubot_driver.errors import DriverConfigError
 from pneubot_driver.modbus_backend import DATA_TYPES, ModbusConfig, WatchdogConfig
 from pneubot_driver.rdt_backend import RdtConfig
 from pneubot_common.safety import SafetyConfig
+from pneubot_common.safety_config import parameter_specs as safety_parameter_specs, with_parameters
 from pneubot_driver.valve_mapping import ValveMapping, ValvePair
 
 __all__ = ['ParamSpec', 'parameter_specs', 'check_value', 'DriverConfig',
@@ -108,7 +111,7 @@ def parameter_specs(joints: Sequence[str] = DEFAULT_JOINTS,
           0.01, 60.0),
         S('loop.late_tolerance', 0.5, 'periods', 'a cycle is late when it starts '
           'this fraction of a period after it was due', 0.05, 10.0),
-        S('loop.velocity_cutoff', 10.0, 'Hz', 'low-pass cut-off of the joint '
+        S('loop.velocity_cutoff', DEFAULT_CUTOFF_HZ, 'Hz', 'low-pass cut-off of the joint '
           'velocity estimate used by the float (safe) state', 0.1, 100.0),
         S('loop.stats_period', 10.0, 's', 'interval of the loop-period '
           'statistics in the log and on diagnostics', 0.5, 3600.0),
@@ -203,19 +206,9 @@ def parameter_specs(joints: Sequence[str] = DEFAULT_JOINTS,
         S('safety_config_file', '', '', 'safety thresholds shared with the simulator '
           "('': the installed config/safety.yaml); the values below override it",
           read_only=True),
-        S('timeouts.command', d.command_timeout_s, 's', 'longest gap between valve '
-          'commands', 0.001, 1.0),
-        S('timeouts.demand', d.demand_timeout_s, 's', 'oldest joint demand a '
-          'command may use', 0.001, 1.0),
-        S('timeouts.sensor', d.sensor_timeout_s, 's', 'oldest own joint and force '
-          'sample that counts as fresh', 0.001, 1.0),
-        S('timeouts.late_cycles', d.late_cycles, 'cycles', 'late cycles in a row '
-          'that latch', 1, 1000),
-        S('limits.force', d.force_limit_n, 'N', 'ceiling on the measured force '
-          'magnitude', 1.0, 500.0),
-        S('limits.stop_time', d.stop_time_s, 's', 'ramp time of the controlled '
-          'stop to the float state', 0.001, 2.0),
     ]
+    specs += [S(p.name, p.default, p.unit, p.description, p.lo, p.hi)
+              for p in safety_parameter_specs(d)]
     return specs
 
 
@@ -264,14 +257,6 @@ def load_safety_file(path: str = '') -> SafetyConfig:
         return SafetyConfig.from_dict(data)
     except ConfigError as exc:
         raise DriverConfigError(f'safety_config_file = {path!r}: {exc}') from None
-
-
-_SAFETY_PARAMS = {'timeouts.command': 'command_timeout_s',
-                  'timeouts.demand': 'demand_timeout_s',
-                  'timeouts.sensor': 'sensor_timeout_s',
-                  'timeouts.late_cycles': 'late_cycles',
-                  'limits.force': 'force_limit_n',
-                  'limits.stop_time': 'stop_time_s'}
 
 
 @dataclass
@@ -410,8 +395,7 @@ class DriverConfig:
                     'potentiometer (calibration.*.channel); allowed distinct '
                     'channels')
 
-        for name, attr in _SAFETY_PARAMS.items():
-            setattr(safety, attr, v[name])
+        safety = with_parameters(safety, v)
         try:
             safety.validate(n_joints=len(joints))
         except ConfigError as exc:
@@ -469,9 +453,8 @@ def check_value(s: ParamSpec, value) -> None:
         want = 'a list'
     if not ok:
         raise DriverConfigError(f'{s.name} = {value!r}{unit}: allowed {want}')
-    if s.lo is not None and kind in ('int', 'float') and not s.lo <= value <= s.hi:
-        raise DriverConfigError(f'{s.name} = {value!r}{unit}: allowed range '
-                                f'[{s.lo:g}, {s.hi:g}]{unit}')
+    if s.lo is not None and kind in ('int', 'float'):
+        check_range(s.name, value, s.unit, s.lo, s.hi, error=DriverConfigError)
     if s.choices and value not in s.choices:
         raise DriverConfigError(f'{s.name} = {value!r}: allowed one of '
                                 f'{list(s.choices)}')
