@@ -232,6 +232,8 @@ def test_exit_ramps_to_the_fallback_outputs(model, emu):
         # (a stalled cycle on a loaded machine makes a time-based step larger)
         assert len(ext2) >= 15
         assert np.max(np.abs(np.diff(ext2))) < 0.5 * (ext2[0] - 8159)
-        assert 0.2 <= took <= 0.6, took
+        # at least the two stop times (it paces itself); no upper bound in seconds: a loaded
+        # machine stretches the cycles (0.6 s exceeded once under a parallel build)
+        assert took >= 0.2, took
     finally:
         rig.core.close()
