@@ -131,9 +131,12 @@ def _silence_rdt(rdt, gap_s):
     """The Net F/T stops sending for ``gap_s``; returns (t0, box) with box[0] = t1 once it resumes."""
     box = []
 
+    # Each time is taken before the request: the responder (its own process) applies it a pipe
+    # round trip later, so no record is sent in (t0, t1) and none after t1 counts as in it
+    # (t1 taken after the request once let the first new record, 1 ms old, count as silent).
     def resume():
-        rdt.silent = False
         box.append(time.monotonic())
+        rdt.silent = False
     timer = threading.Timer(gap_s, resume)
     t0 = time.monotonic()
     rdt.silent = True
