@@ -452,6 +452,9 @@ class InProcessGraph:
             node._logger = LogTap(node._logger)
             if hasattr(node, '_warn'):          # sim and servo throttle through _warn(key, text)
                 self._tap_warn(name, node)
+            joint_input = getattr(node, 'joint_input', None)
+            if joint_input is not None:         # servo, admittance, trajectory: Refusals.warn(key, text)
+                self._tap_warn(name, joint_input.refusals, attr='warn')
         self.routes = {
             'joint_states': [('admittance', '_on_joint_states'), ('trajectory', '_on_joint_states')],
             'ft_sensor/wrench': [('admittance', '_on_wrench')],
@@ -463,17 +466,18 @@ class InProcessGraph:
         }
         self.deferred_routes = {'joint_states': [('servo', '_on_joints')]}
 
-    def _tap_warn(self, name, node):
-        real = node._warn
+    def _tap_warn(self, name, owner, attr='_warn'):
+        """Record every call of ``owner.<attr>(key, text)`` (before its throttle) under ``name``."""
+        real = getattr(owner, attr)
         calls = self.warned.setdefault(name, [])
 
         def warn(key, text):
             calls.append((key, text))
             return real(key, text)
-        node._warn = warn
+        setattr(owner, attr, warn)
 
     def log_calls(self, name):
-        """Number of refusals a node reported: _warn calls (sim, servo) or throttled warnings."""
+        """Number of refusals a node reported: _warn and Refusals.warn calls, or throttled warnings."""
         node = self.nodes[name]
         throttled = sum(1 for level, _, kw in node._logger.calls
                         if level in ('warning', 'error') and kw.get('throttle_duration_sec'))

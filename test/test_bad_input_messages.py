@@ -54,6 +54,12 @@ FRAMES_SENSOR = st.sampled_from(['', 'ft_sensor', 'task', 'base_link', 'x' * 300
 FRAMES_TASK = st.sampled_from(['', 'task', 'ft_sensor', 'base_link', 'Task'])
 
 
+
+def _refused(node):
+    """Input messages a node refused so far: its joint-state input's count (every node has one),
+    which the servo and the admittance publish as *State.refused_count."""
+    return node.joint_input.refusals.count
+
 def _stamp(kind, now_s):
     t = {'now': now_s, 'zero': 0.0, 'past': max(0.0, now_s - 0.3), 'far_past': 1.0,
          'future': now_s + 0.3, 'far_future': now_s + 1e6}.get(kind)
@@ -261,11 +267,11 @@ def test_joint_states(graph, model, data):
             ('servo', '_on_joints', lambda n, _: g.counts.get('valve_command', 0) > since.get('valve_command', 0))):
         n = g.nodes[node]
         before = n.q if node == 'admittance' else (n.endpoint if node == 'trajectory' else None)
-        logged0, refused0 = g.log_calls(node), n.refused_count
+        logged0, refused0 = g.log_calls(node), _refused(n)
         getattr(n, cb)(msg)
         used = used_fn(n, before)
         assert used or g.log_calls(node) > logged0, f'{node} neither used nor logged it'
-        assert used or n.refused_count == refused0 + 1, f'{node} did not count the refusal'
+        assert used or _refused(n) == refused0 + 1, f'{node} did not count the refusal'
         _tally(f'/joint_states -> pneubot_{node}', used)
     # /therapy/start from whatever end-point the trajectory now holds: a reference, if any, is finite.
     from std_srvs.srv import Trigger
@@ -289,12 +295,12 @@ def test_joint_demand(graph, model, data):
     msg.header.stamp = _stamp(stamp, g.sim.t_sim)
     msg.name, msg.position, msg.effort = names, position, effort
     since = dict(g.counts)
-    logged0, refused0 = g.log_calls('servo'), g.servo.refused_count
+    logged0, refused0 = g.log_calls('servo'), _refused(g.servo)
     g.servo._on_demand(msg)
     used = g.servo.latest_demand is not None and g.servo.latest_demand[2] == \
         msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9 and len(position) == len(names)
     assert used or g.log_calls('servo') > logged0
-    assert used or g.servo.refused_count == refused0 + 1
+    assert used or _refused(g.servo) == refused0 + 1
     _tally('/joint_demand -> pneubot_servo', used)
     _cycles(g, model, 2)
     _outputs_ok(g, model, since)
@@ -312,11 +318,11 @@ def test_ft_sensor_wrench(graph, model, values, frame, stamp):
     (w.wrench.force.x, w.wrench.force.y, w.wrench.force.z,
      w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z) = values
     since = dict(g.counts)
-    logged0, refused0 = g.log_calls('admittance'), g.adm.refused_count
+    logged0, refused0 = g.log_calls('admittance'), _refused(g.adm)
     g.adm._on_wrench(w)
     used = g.counts.get('joint_demand', 0) > since.get('joint_demand', 0) or g.adm.pending_wrench is w
     assert used or g.log_calls('admittance') > logged0
-    assert used or g.adm.refused_count == refused0 + 1
+    assert used or _refused(g.adm) == refused0 + 1
     _tally('/ft_sensor/wrench -> pneubot_admittance', used)
     _outputs_ok(g, model, since)
     _cycles(g, model, 2)
@@ -334,11 +340,11 @@ def test_therapy_reference(graph, model, values, frame, stamp):
     p.header.frame_id = frame
     p.point.x, p.point.y, p.point.z = values
     since = dict(g.counts)
-    logged0, refused0 = g.log_calls('admittance'), g.adm.refused_count
+    logged0, refused0 = g.log_calls('admittance'), _refused(g.adm)
     g.adm._on_reference(p)
     used = g.adm.reference is not None and tuple(g.adm.reference) == (p.point.x, p.point.y)
     assert used or g.log_calls('admittance') > logged0
-    assert used or g.adm.refused_count == refused0 + 1
+    assert used or _refused(g.adm) == refused0 + 1
     _tally('/therapy/reference -> pneubot_admittance', used)
     _cycles(g, model, 2)
     _outputs_ok(g, model, since)
