@@ -41,3 +41,17 @@ def write_yaml(tmp_path):
         path.write_text(text, encoding='utf-8')
         return path
     return _write
+
+
+@pytest.fixture(scope='session')
+def model():
+    """The robot model (urdf/), loaded once."""
+    from pneubot_description.model import RobotModel
+    return RobotModel.load()
+
+
+@pytest.fixture(scope='session')
+def mapping(model):
+    """The task-space mapping of the model (its construction takes a moment)."""
+    from pneubot_admittance.mapping import TaskMapping
+    return TaskMapping(model)

@@ -12,21 +12,9 @@ import pytest
 from pneubot_admittance.admittance_rule import AdmittanceRule, AdmittanceStep
 from pneubot_admittance.errors import AdmittanceConfigError, AdmittanceInputError, ForceInputError
 from pneubot_admittance.impedance import AxisImpedance, ImpedanceFilter1D
-from pneubot_admittance.mapping import TaskMapping
-from pneubot_description.model import RobotModel
 
 DT_S = 0.01
 BIAS_SENSOR_N = np.array([0.4, -0.3, 0.2])      # config/sim.yaml force_bias_n: fixed in the sensor frame
-
-
-@pytest.fixture(scope='module')
-def model():
-    return RobotModel.load()
-
-
-@pytest.fixture(scope='module')
-def mapping(model):
-    return TaskMapping(model)
 
 
 def make_rule(model, mapping, k=(100.0, 100.0), c=(50.0, 50.0), **kw):

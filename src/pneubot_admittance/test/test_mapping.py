@@ -6,17 +6,6 @@ import pytest
 from pneubot_admittance.errors import ForceInputError
 from pneubot_admittance.mapping import TaskMapping
 from pneubot_description.errors import UnreachableError
-from pneubot_description.model import RobotModel
-
-
-@pytest.fixture(scope='module')
-def model():
-    return RobotModel.load()
-
-
-@pytest.fixture(scope='module')
-def mapping(model):
-    return TaskMapping(model)
 
 
 @pytest.fixture(scope='module')
