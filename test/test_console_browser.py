@@ -186,6 +186,9 @@ def test_stiffness_typed_in_the_page_is_the_nodes_and_a_refusal_shows_its_reason
         assert _get_parameter(graph, 'pneubot_admittance', 'stiffness.y') == 50.0
 
 
+CIRCLE_S = 16.0      # s, config/trajectories/circle.yaml: two turns of 8 s
+
+
 def test_a_trajectory_chosen_in_the_page_plays_and_cannot_change_while_it_plays(console):
     graph, _launcher, url = console
     if graph.state != SafetyStatus.OK:
@@ -196,6 +199,7 @@ def test_a_trajectory_chosen_in_the_page_plays_and_cannot_change_while_it_plays(
         page.get_by_role('button', name='Start therapy').click()
         text = _wait_text(page, '#answer', 'started|not started|refused')
         assert text.startswith('started:') and 'circle.yaml' in text, text
+        t_started = time.monotonic()
         assert _get_parameter(graph, 'pneubot_trajectory', 'trajectory_file') == 'circle.yaml'
         from faults_helpers import set_parameters
         res = set_parameters(graph.w, 'pneubot_trajectory',
@@ -213,7 +217,11 @@ def test_a_trajectory_chosen_in_the_page_plays_and_cannot_change_while_it_plays(
         finally:
             graph.patient_push()
         page.get_by_role('button', name='Stop therapy').click()
-        assert 'stopping over' in _wait_text(page, '#answer', 'stopping|nothing')
+        text = _wait_text(page, '#answer', 'stopping|nothing')
+        if time.monotonic() - t_started < CIRCLE_S - 1.0:
+            assert 'stopping over' in text, text
+        else:       # a machine so loaded that the page's steps outlasted the two turns: it ended by itself
+            assert 'stopping over' in text or text.startswith('nothing to stop: done'), text
 
 
 def test_stop_button_latches_a_protective_stop_and_reset_needs_the_confirmation(console):
@@ -228,9 +236,15 @@ def test_stop_button_latches_a_protective_stop_and_reset_needs_the_confirmation(
         graph.wait(lambda: any(s[1] == SafetyStatus.PROTECTIVE_STOP for s in graph.status[n0:]), 5.0,
                    'PROTECTIVE_STOP after the Stop button')
         latched = next(s for s in graph.status[n0:] if s[1] == SafetyStatus.PROTECTIVE_STOP)
-        print(f'Stop button: PROTECTIVE_STOP latched {(latched[4] - t_click) * 1e3:.0f} ms after the click '
-              f'({latched[2]!r})')
-        assert latched[4] - t_click < 0.6               # 200 ms specified; three times, as the fault suite
+        # From the press as the page saw it (its pointerdown event, epoch ms) to the latch's stamp
+        # (the sim's wall clock in realtime): the button's own latency. playwright's click() spends
+        # its own time first (actionability checks, the mouse moved over: 0.5 s on a loaded machine),
+        # which no user's press has: it is printed, not judged.
+        pressed = page.evaluate('window.pneubotStopPressedAt') / 1e3
+        print(f'Stop button: PROTECTIVE_STOP latched {(latched[4] - pressed) * 1e3:.0f} ms after the press, '
+              f'{(latched[4] - t_click) * 1e3:.0f} ms after click() was called ({latched[2]!r})')
+        assert t_click <= pressed <= latched[4]
+        assert latched[4] - pressed < 0.2               # docs/design.md, "pneubot_console": 200 ms
         _wait_text(page, '#safety-label', 'protective stop')
         assert latched[2] in page.text_content('#safety-reason')
         # Reset: the dialog names the reason; Cancel sends nothing.
@@ -256,6 +270,14 @@ def test_stop_button_latches_a_protective_stop_and_reset_needs_the_confirmation(
                 break
         assert graph.state == SafetyStatus.OK, text
         _wait_text(page, '#safety-label', '^OK$')
+        # From the keyboard: Enter on the focused Stop button latches it too (one stop, no press).
+        n1 = len(graph.status)
+        page.get_by_role('button', name='Stop', exact=True).focus()
+        page.keyboard.press('Enter')
+        graph.wait(lambda: any(s[1] == SafetyStatus.PROTECTIVE_STOP for s in graph.status[n1:]), 5.0,
+                   'PROTECTIVE_STOP after Enter on the Stop button')
+        _wait_text(page, '#safety-label', 'protective stop')
+        graph.reset_to_ok()
 
 
 def test_a_non_local_console_needs_its_token(console):

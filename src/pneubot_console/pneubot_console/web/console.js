@@ -214,7 +214,21 @@
     $('start').addEventListener('click', () => send('start', { trajectory: $('trajectory').value }));
     $('stop-therapy').addEventListener('click', () => send('stop_therapy'));
     $('tare').addEventListener('click', () => send('tare'));
-    $('stop').addEventListener('click', () => send('stop'));
+    // The stop acts on the press (pointerdown: a finger or the mouse going down), not on the release
+    // that makes a click; a keyboard activation (Enter, Space) has no press and sends on its click.
+    // The press time, epoch ms, is kept for the browser test (docs/design.md, "pneubot_console").
+    let pressedAt = -Infinity;
+    $('stop').addEventListener('pointerdown', (ev) => {
+      if (ev.button !== 0) return;
+      pressedAt = performance.now();
+      window.pneubotStopPressedAt = performance.timeOrigin + ev.timeStamp;
+      send('stop');
+    });
+    $('stop').addEventListener('click', () => {
+      if (performance.now() - pressedAt < 2000) return;      // this click ends a press already sent
+      window.pneubotStopPressedAt = Date.now();
+      send('stop');
+    });
     $('reset').addEventListener('click', openReset);
     $('reset-dialog').addEventListener('close', () => {
       const dlg = $('reset-dialog');
