@@ -24,6 +24,9 @@ plant:
   crosstalk: [[0.0, 1.5, 0.0], [1.0, 0.0, 0.0]]  # N per N.m: moment at the sensor into force channels x, y
   crosstalk_enabled: true           # the paper's main error source; off for fidelity checks
   handle_offset_m: 0.08             # m, the patient's grip above the sensor origin (makes the moment)
+  handle_mass_kg: 0.0               # kg, [0, 5]: the handle's weight the sensor reads in every pose (0: a weightless handle,
+                                    # the benchmark's figures; ./pneubot calibrate force --loads --sim puts one on to identify)
+  handle_com_m: [0.0, 0.0, 0.05]    # m, the handle's centre of mass in the ft_sensor frame
   initial_q: [0.0, 0.7380294, -1.9133967]  # rad, start pose: the home end-point (-0.10, 0.45) m
   # A plant that differs from the controllers' model (docs/method.md, "A plant that differs from
   # its model"); the controllers keep the nominal model. Defaults: the nominal plant.

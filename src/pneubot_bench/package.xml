@@ -13,6 +13,7 @@
   <exec_depend>pneubot_description</exec_depend>
   <exec_depend>pneubot_common</exec_depend>
   <exec_depend>pneubot_sim</exec_depend>
+  <exec_depend>pneubot_driver</exec_depend>
   <exec_depend>pneubot_control</exec_depend>
   <exec_depend>pneubot_admittance</exec_depend>
   <exec_depend>pneubot_session</exec_depend>

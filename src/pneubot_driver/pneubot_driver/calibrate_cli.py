@@ -18,6 +18,17 @@ parameter file for ``pneubot_driver``, to pass after ``config/driver.yaml``::
   up); the least-squares 3 x N matrix
   (:func:`~pneubot_driver.calibration.fit_force_matrix`).  The zero offset
   is not stored: the driver's tare (``/ft_sensor/tare``) takes it at run time.
+* ``force --loads``: the guided procedure of
+  :mod:`pneubot_driver.force_procedure` (docs/design.md, "Force calibration"):
+  the handle at rest in several poses (the orientation from the potentiometers
+  and the robot model), and in some of them known loads at known points (a
+  weight hung on the handle or a jig, or a known push); the calibration matrix
+  with its condition number and residual per axis, the moment cross-talk, the
+  handle's mass and the bias, or a refusal naming what the loads do not
+  determine. The file holds the driver's ``force.matrix`` and the admittance's
+  ``force_calibration`` (its ``force_calibration_file``). On the simulator:
+  ``--sim`` (``./pneubot calibrate`` runs ``pneubot_bench.calibrate_sim``, so
+  this module never imports the simulator).
 
 An existing output file is updated, other entries kept.
 """
@@ -167,11 +178,72 @@ class Session:
                  f'\n  largest error on the loads {err:.3f} N')
         return {'force': {'matrix': [round(float(x), 6) for x in matrix.ravel()]}}
 
-    def run(self, what: str, joint_names=None) -> dict:
+    def force_loads(self, grip_m) -> dict:
+        """The guided load procedure; the calibration file's sections (module docstring)."""
+        from pneubot_description.model import RobotModel
+        from pneubot_driver.errors import CalibrationFitError
+        from pneubot_driver.force_procedure import ForceProcedure
+        cfg = self.config
+        if cfg.force is None:
+            raise DriverConfigError("force.source = 'rdt': the load procedure reads the amplifier channels; "
+                                    'a Net F/T is calibrated by its maker')
+        model = RobotModel.load()
+        idx = [cfg.inputs.index(c) for c in cfg.force.channels]
+        proc = ForceProcedure(grip_m)
+        self.say('Force calibration with loads. For each pose: move the arm there (air off or valves '
+                 'vented), let the handle hang free, press Enter. Then, in the first poses, hang known '
+                 'weights or apply known pushes: "MASS_KG X Y Z" (a weight at point x y z, m, in the '
+                 'ft_sensor frame) or "push FX FY FZ X Y Z" (N in base_link, at the point); an empty line '
+                 'for the next pose. Loads along + and - each axis, at two or more points; poses over as '
+                 'wide a range of angles as the arm allows. "fit" when done.')
+        while True:
+            answer = self.ask(f'pose {len(proc.rotations) + 1}: Enter at rest, or "fit" > ').strip().lower()
+            if answer == 'fit':
+                try:
+                    result = proc.fit()
+                    break
+                except CalibrationFitError as exc:
+                    self.say(f'  {exc}')
+                    continue
+            mean, _ = self.average()
+            q = cfg.joint_cal.angles(mean)
+            if not np.all(np.isfinite(q)):
+                self.say(f'  a joint angle did not read ({np.round(q, 3).tolist()} rad): check the potentiometers')
+                continue
+            rot = model.fk_frames(q)[1].rotation
+            pose = proc.add_pose(rot, mean[idx])
+            self.say(f'  pose {pose + 1}: joints {np.round(np.degrees(q), 1).tolist()} deg, at rest '
+                     f'{np.array2string(mean[idx], precision=4)}')
+            while True:
+                answer = self.ask(f'  load in pose {pose + 1} ({len(proc.loads)} so far) > ').strip()
+                if not answer:
+                    break
+                words = answer.replace(',', ' ').split()
+                try:
+                    if words[0].lower() == 'push' and len(words) == 7:
+                        force, point = [float(x) for x in words[1:4]], [float(x) for x in words[4:7]]
+                    elif len(words) == 4:
+                        force = [0.0, 0.0, -float(words[0]) * 9.80665]
+                        point = [float(x) for x in words[1:4]]
+                    else:
+                        raise ValueError
+                except ValueError:
+                    self.say(f'  {answer!r}: type MASS_KG X Y Z, or push FX FY FZ X Y Z')
+                    continue
+                mean, _ = self.average()
+                proc.add_load(pose, force, point, mean[idx])
+                self.say(f'  {force} N at {point} m: {np.array2string(mean[idx] - proc.no_load[pose], precision=4)}'
+                         ' above the pose at rest')
+        self.say(result.summary())
+        return result.sections('hardware')
+
+    def run(self, what: str, joint_names=None, loads=False, grip_m=(0.0, 0.0, 0.08)) -> dict:
         self.backend.open(self.config.connect_timeout_s)
         try:
             if what == 'joints':
                 return self.joints(joint_names or self.config.joints)
+            if loads:
+                return self.force_loads(grip_m)
             return self.force()
         finally:
             self.backend.close()
@@ -197,6 +269,20 @@ def write_params(path: str, section: dict) -> None:
     with open(path, 'w', encoding='utf-8') as f:
         f.write(f'# {NODE_NAME} calibration, written by ./pneubot calibrate on '
                 f'{time.strftime("%Y-%m-%d %H:%M")}; pass it after config/driver.yaml.\n')
+        yaml.safe_dump(data, f, sort_keys=False, default_flow_style=None)
+
+
+def write_tree(path: str, tree: dict) -> None:
+    """Update (or create) a parameter file with whole node sections (the load procedure's)."""
+    data = {}
+    if os.path.isfile(path):
+        with open(path, encoding='utf-8') as f:
+            data = yaml.safe_load(f) or {}
+    _merge(data, tree)
+    with open(path, 'w', encoding='utf-8') as f:
+        f.write(f'# Force calibration, written by ./pneubot calibrate force --loads on '
+                f'{time.strftime("%Y-%m-%d %H:%M")}: {NODE_NAME} after config/driver.yaml, and to the '
+                'admittance as force_calibration_file.\n')
         yaml.safe_dump(data, f, sort_keys=False, default_flow_style=None)
 
 
@@ -227,6 +313,11 @@ def main(argv=None, ask: Callable[[str], str] = input,
     p.add_argument('--joints', help='comma-separated joints (default: all)')
     p.add_argument('--samples', type=int, default=50,
                    help='readings averaged per step (default: %(default)s)')
+    p.add_argument('--loads', action='store_true',
+                   help='force: the guided procedure with known loads in several poses (cross-talk, '
+                        'handle payload); with --sim on the simulator')
+    p.add_argument('--grip-m', default='0,0,0.08',
+                   help='--loads: where the patient pushes, x,y,z m in the ft_sensor frame (default: %(default)s)')
     args = p.parse_args(argv)
     try:
         params = {}
@@ -239,16 +330,25 @@ def main(argv=None, ask: Callable[[str], str] = input,
             if unknown:
                 raise DriverConfigError(f'--joints: {unknown[0]!r} is not one of '
                                         f'{cfg.joints}')
+        try:
+            grip = [float(x) for x in args.grip_m.split(',')]
+            if len(grip) != 3 or not all(math.isfinite(x) and abs(x) <= 0.5 for x in grip):
+                raise ValueError
+        except ValueError:
+            raise DriverConfigError(f'--grip-m = {args.grip_m!r}: allowed x,y,z in m, each in [-0.5, 0.5]') from None
         session = Session(cfg, _backend(cfg), ask=ask, say=say,
                           samples=max(1, args.samples), sleep=sleep or time.sleep)
-        section = session.run(args.what, names)
+        section = session.run(args.what, names, loads=args.loads, grip_m=grip)
     except (ConfigError, BackendError, OSError) as exc:
         say(f'pneubot calibrate: {exc}')
         return 1
     except (KeyboardInterrupt, EOFError):
         say('\npneubot calibrate: stopped; nothing written')
         return 130
-    write_params(args.output, section)
+    if args.loads and args.what == 'force':
+        write_tree(args.output, section)
+    else:
+        write_params(args.output, section)
     say(f'\nwrote {args.output}; use it with: python scripts/run_driver.py --ros-args '
         f'--params-file {args.output}')
     return 0

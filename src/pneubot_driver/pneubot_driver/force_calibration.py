@@ -454,12 +454,16 @@ class Payload:
     force_bias_n : numpy.ndarray, (3,)
     torque_bias_nm : numpy.ndarray or None, (3,)
         None for a 3-axis sensor.
+    crosstalk : numpy.ndarray or None, (3, 3)
+        A 3-axis sensor's moment cross-talk X (N per N·m, :meth:`CrosstalkFit.crosstalk`) when the
+        fit used it: the handle's weight then also reads :math:`X ((m c) \times R^\top g)`.
     """
 
     mass_kg: float
     mass_com_kg_m: np.ndarray
     force_bias_n: np.ndarray
     torque_bias_nm: Optional[np.ndarray] = None
+    crosstalk: Optional[np.ndarray] = None
 
     @property
     def com_m(self) -> np.ndarray:
@@ -473,12 +477,15 @@ def gravity_reading(payload: Payload, rotation, include_bias=True) -> np.ndarray
     .. math:: f = m R^\top g + f_b,\qquad \tau = (m c) \times (R^\top g) + \tau_b
 
     (3 values, or 6 when the payload has a torque bias), with g =
-    :data:`GRAVITY_WORLD`.  Subtract it from the reading before an
+    :data:`GRAVITY_WORLD`; a 3-axis payload with a ``crosstalk`` X also reads
+    :math:`X ((m c) \times R^\top g)`.  Subtract it from the reading before an
     admittance acts on it (:func:`compensate_gravity`).
     """
     g_s = _rotation('rotation', rotation).T @ GRAVITY_WORLD
     f = payload.mass_kg * g_s + (payload.force_bias_n if include_bias else 0.0)
     if payload.torque_bias_nm is None:
+        if payload.crosstalk is not None:
+            f = f + payload.crosstalk @ np.cross(payload.mass_com_kg_m, g_s)
         return f
     t = np.cross(payload.mass_com_kg_m, g_s) + (payload.torque_bias_nm if include_bias else 0.0)
     return np.concatenate([f, t])
@@ -540,7 +547,7 @@ def _block_fit(phi, y, names, bound, what):
 
 
 def fit_payload(rotations, readings, min_tilt_rad=_MIN_TILT_RAD,
-                max_condition=DEFAULT_MAX_CONDITION) -> PayloadFit:
+                max_condition=DEFAULT_MAX_CONDITION, crosstalk=None, com_axes=(0, 1, 2)) -> PayloadFit:
     r"""Identify the handle's mass (and centre of mass) and the sensor bias from static poses.
 
     3 values per reading (a 3-axis sensor): 4 unknowns (m, f_b), by least squares on
@@ -552,8 +559,16 @@ def fit_payload(rotations, readings, min_tilt_rad=_MIN_TILT_RAD,
     .. math:: \tau_k = (m c) \times (R_k^\top g) + \tau_b = -[R_k^\top g]_\times (m c) + \tau_b
 
     (10 unknowns: m, m c, f_b, tau_b; the force and torque equations share
-    no unknown and are solved as two blocks).  The handle must be at rest
-    and touched by nothing else in each pose.
+    no unknown and are solved as two blocks).  A 3-axis sensor with a known
+    moment cross-talk X (``crosstalk``, :meth:`CrosstalkFit.crosstalk`) also
+    sees the handle's centre of mass through it,
+
+    .. math:: f_k = m\,R_k^\top g - X [R_k^\top g]_\times (m c) + f_b ,
+
+    with the components of m c named in ``com_axes`` among the unknowns
+    (those X cannot see in these poses are refused by name: leave them out,
+    they read nothing in any orientation about the same axes).  The handle
+    must be at rest and touched by nothing else in each pose.
 
     Parameters
     ----------
@@ -568,6 +583,10 @@ def fit_payload(rotations, readings, min_tilt_rad=_MIN_TILT_RAD,
         bias cannot be told apart.
     max_condition : float
         Bound on the blocks' condition numbers.
+    crosstalk : array_like (3, 3), optional
+        X, N per N·m, for 3-value readings (ignored for 6).
+    com_axes : sequence of int
+        With ``crosstalk``: the components of m c fitted (0, 1, 2 = x, y, z).
 
     Returns
     -------
@@ -577,7 +596,8 @@ def fit_payload(rotations, readings, min_tilt_rad=_MIN_TILT_RAD,
     ------
     CalibrationFitError
         Fewer than two differing orientations (and fewer than three for the
-        centre of mass), or shapes.
+        centre of mass), a component of m c the poses do not determine
+        (named ``mc_x`` ...), or shapes.
     """
     bound = _check_bound(max_condition)
     rots = [_rotation(f'rotations[{i}]', r) for i, r in enumerate(rotations)]
@@ -596,12 +616,25 @@ def fit_payload(rotations, readings, min_tilt_rad=_MIN_TILT_RAD,
             f'{float(min_tilt_rad):g} rad or more (with one orientation the mass and the '
             'force bias cannot be told apart)', ('mass_kg',), math.inf)
     eye = np.eye(3)
-    phi_f = np.vstack([np.hstack([eye, g[:, None]]) for g in g_s])
-    sol_f, std_f, cond = _block_fit(phi_f, y[:, :3].ravel(), ('fb_x', 'fb_y', 'fb_z', 'mass_kg'),
-                                    bound, 'force bias and mass')
+    xt, sel = None, []
+    if crosstalk is not None and y.shape[1] == 3:
+        xt = _array('crosstalk', crosstalk, 'N/(N·m)', 2, 3)
+        sel = [int(i) for i in com_axes]
+        if xt.shape != (3, 3) or len(set(sel)) != len(sel) or any(i not in (0, 1, 2) for i in sel):
+            raise CalibrationFitError(f'crosstalk {xt.shape}, com_axes = {list(com_axes)!r}: allowed a 3 x 3 '
+                                      'cross-talk and distinct indices among 0, 1, 2 (x, y, z)')
+    phi_f = np.vstack([np.hstack([eye, g[:, None]] + ([(-xt @ skew(g))[:, sel]] if xt is not None else []))
+                       for g in g_s])
+    names = ('fb_x', 'fb_y', 'fb_z', 'mass_kg') + tuple(('mc_x', 'mc_y', 'mc_z')[i] for i in sel)
+    sol_f, std_f, cond = _block_fit(phi_f, y[:, :3].ravel(), names, bound,
+                                    'force bias and mass' + (' and mass times centre of mass' if sel else ''))
     mass, fb = float(sol_f[3]), sol_f[:3].copy()
     std = {'mass_kg': float(std_f[3]), 'force_bias_n': std_f[:3]}
     mc, tb = np.zeros(3), None
+    if sel:
+        mc[sel] = sol_f[4:]
+        std['mass_com_kg_m'] = np.zeros(3)
+        std['mass_com_kg_m'][sel] = std_f[4:]
     if y.shape[1] == 6:
         phi_t = np.vstack([np.hstack([eye, -skew(g)]) for g in g_s])
         sol_t, std_t, cond_t = _block_fit(
@@ -610,6 +643,6 @@ def fit_payload(rotations, readings, min_tilt_rad=_MIN_TILT_RAD,
         tb, mc = sol_t[:3].copy(), sol_t[3:].copy()
         std.update(torque_bias_nm=std_t[:3], mass_com_kg_m=std_t[3:])
         cond = max(cond, cond_t)
-    payload = Payload(mass, mc, fb, tb)
+    payload = Payload(mass, mc, fb, tb, xt)
     resid = y - np.array([gravity_reading(payload, r) for r in rots])
     return PayloadFit(payload, std, resid, np.sqrt(np.mean(resid ** 2, axis=0)), cond, tilt)

@@ -102,3 +102,49 @@ def test_a_module_that_does_not_answer_is_reported(tmp_path):
     assert rc == 1
     assert lines[-1].startswith('pneubot calibrate: modbus 127.0.0.1:1: did not answer')
     assert not (tmp_path / 'x.yaml').exists()
+
+
+def test_force_loads_guided_procedure_fits_crosstalk_and_handle(rig):
+    """--loads at the terminal: poses from the potentiometers, pushes at jig points, then 'fit'."""
+    from pneubot_common.force_model import load_force_calibration
+    from pneubot_description.model import RobotModel
+    emu, files, tmp = rig
+    params = {}
+    for f in files:
+        params.update(load_params_file(f))
+    cfg = DriverConfig.from_params(params)
+    model = RobotModel.load()
+    c_true = np.array([[25.0, 1.0, 0.0], [0.0, 30.0, -1.0], [0.5, 0.0, 40.0]])      # N/V
+    x_true = np.array([[0.0, 1.5, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    v0, mass, com = np.array([2.0, 2.1, 2.3]), 0.4, np.array([0.0, 0.0, 0.05])
+
+    def inputs(q, loads=()):
+        rot = model.fk_frames(q)[1].rotation
+        w = rot.T @ np.array([0.0, 0.0, -mass * 9.80665])
+        f, m = w.copy(), np.cross(com, w)
+        for force, point in loads:
+            fs = rot.T @ np.asarray(force, float)
+            f, m = f + fs, m + np.cross(point, fs)
+        return {0: list(cfg.joint_cal.volts(q)) + list(np.linalg.solve(c_true, f + x_true @ m) + v0)}
+
+    poses = [(0.0, q2, q3) for q2, q3 in ((0.2, -1.9), (0.9, -1.2), (-0.3, -2.3), (1.2, -2.4))]
+    script = []
+    for i, q in enumerate(poses):
+        script.append(('', inputs(q)))
+        if i < 2:
+            for point in ((0, 0, 0.08), (0, 0, 0.2), (0.1, 0, 0.08)):
+                for d in np.vstack([np.eye(3), -np.eye(3)]) * 20.0:
+                    script.append((f'push {d[0]} {d[1]} {d[2]} {point[0]} {point[1]} {point[2]}',
+                                   inputs(q, [(d, point)])))
+        script.append(('', {}))
+    script.append(('fit', {}))
+    out = tmp / 'force_cal.yaml'
+    rc, lines = run(files, 'force', Person(emu, script), out, '--loads')
+    assert rc == 0, lines
+    text = '\n'.join(lines)
+    assert 'condition number' in text and 'handle: mass' in text
+    got = load_params_file(str(out))
+    np.testing.assert_allclose(np.array(got['force.matrix']).reshape(3, 3), c_true, rtol=0.01, atol=0.3)
+    cal, info = load_force_calibration(out)
+    np.testing.assert_allclose(cal.crosstalk, x_true, atol=0.03)
+    assert cal.mass_kg == pytest.approx(mass, rel=0.05) and len(info.sha256) == 64

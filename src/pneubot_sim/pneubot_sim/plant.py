@@ -34,8 +34,15 @@ drive it. Model, per joint j (all SI units):
   plant;
 * sensors: potentiometers with Gaussian noise and quantisation; a three-axis
   force sensor with noise, bias and cross-talk from the moment at the sensor
-  (the patient's force acts on a handle ``handle_offset_m`` from the sensor
-  origin) into the force channels.
+  into the force channels, reading r = f + X m + b (:meth:`Plant.sensor_model`)
+  with f and m the force and moment at the sensor origin (ft_sensor frame) of
+  every load beyond the gauges: the patient's push at the grip,
+  ``handle_offset_m`` up the sensor's z axis; the handle's own weight, a mass
+  ``handle_mass_kg`` at ``handle_com_m``, read in every pose (its mass is part
+  of the URDF's ft_sensor body, so the dynamics do not change with it); and
+  calibration loads at known points (:meth:`Plant.set_calibration_loads`: a
+  weight hung on a jig, or a known push, on an arm held still; they act on the
+  reading only). With ``crosstalk_enabled`` false, X = 0.
 
 Example
 -------
@@ -56,6 +63,9 @@ from pneubot_common.errors import ConfigError
 from pneubot_description.model import JOINT_NAMES, RobotModel
 
 __all__ = ['PlantConfig', 'Plant', 'SensorSample', 'SimConfigError', 'load_plant_config']
+
+
+_GRAVITY = np.array([0.0, 0.0, -9.80665])   # m/s^2, base_link (z up)
 
 
 class SimConfigError(ConfigError):
@@ -92,6 +102,8 @@ class PlantConfig:
     crosstalk: list = field(default_factory=lambda: [[0.0, 1.5, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
     crosstalk_enabled: bool = True
     handle_offset_m: float = 0.08
+    handle_mass_kg: float = 0.0
+    handle_com_m: list = field(default_factory=lambda: [0.0, 0.0, 0.05])
     initial_q: list = field(default_factory=lambda: [0.0, 0.7380294, -1.9133967])
     # A plant that differs from the controllers' model (module docstring); defaults: the nominal plant.
     link_mass_scale: list = field(default_factory=lambda: [1.0, 1.0, 1.0])
@@ -125,6 +137,11 @@ class PlantConfig:
         rng('pot_resolution_rad', 0.0, 0.1, 'rad')
         rng('force_noise_n', 0.0, 20.0, 'N')
         rng('handle_offset_m', 0.0, 0.5, 'm')
+        rng('handle_mass_kg', 0.0, 5.0, 'kg')
+        com = np.asarray(self.handle_com_m, dtype=float)
+        if com.shape != (3,) or not np.all(np.isfinite(com)) or np.any(np.abs(com) > 0.5):
+            raise SimConfigError(f'handle_com_m = {self.handle_com_m!r} m: three values in [-0.5, 0.5] '
+                                 '(ft_sensor frame)')
         for name, unit in (('flow_damping_nm_s_per_rad', 'N·m·s/rad'), ('viscous_n_s_per_m', 'N·s/m'),
                            ('coulomb_n', 'N')):
             arr = _per_joint(getattr(self, name), name)
@@ -239,6 +256,8 @@ class Plant:
         xt = np.asarray(self.cfg.crosstalk, dtype=float)
         self._crosstalk = np.vstack([xt, np.zeros((1, 3))]) if xt.shape == (2, 3) else xt
         self._force_bias = np.asarray(self.cfg.force_bias_n, dtype=float)
+        self._handle_com = np.asarray(self.cfg.handle_com_m, dtype=float)
+        self._calibration_loads = None      # (forces N base_link (k, 3), points m ft_sensor (k, 3))
         self._ft_frame = self.model.ft_frame
         # The physics substep works on Python floats, joint by joint: on 3-element arrays each
         # numpy call costs more than the arithmetic it does, and a control period runs ten
@@ -405,6 +424,45 @@ class Plant:
         self.tau_act, self.qdd = np.array(tau_act), qdd
 
     # ------------------------------------------------------------------ sensors
+    def sensor_model(self):
+        """The force sensor's true model (module docstring), for a calibration to be checked against.
+
+        ``force_gain`` (3 x 3, reading per N: the identity), ``moment_gain`` (3 x 3, X in N per
+        N·m, zero with cross-talk off), ``bias_n``, ``grip_m`` (the push's point, m, sensor
+        frame), ``handle_mass_kg``, ``handle_com_m``.
+        """
+        return {'force_gain': np.eye(3),
+                'moment_gain': self._crosstalk.copy() if self.cfg.crosstalk_enabled else np.zeros((3, 3)),
+                'bias_n': self._force_bias.copy(), 'grip_m': np.array([0.0, 0.0, self.cfg.handle_offset_m]),
+                'handle_mass_kg': float(self.cfg.handle_mass_kg), 'handle_com_m': self._handle_com.copy()}
+
+    def set_calibration_loads(self, forces_base=None, points_sensor=None):
+        """Known loads on the sensor from now on: forces (N, base_link, one row each) at points (m,
+        ft_sensor frame); None clears them. They enter the force reading only (the arm is held still)."""
+        if forces_base is None:
+            self._calibration_loads = None
+            return
+        f = np.atleast_2d(np.asarray(forces_base, dtype=float))
+        p = np.atleast_2d(np.asarray(points_sensor, dtype=float))
+        if f.shape[1:] != (3,) or p.shape != f.shape or not (np.all(np.isfinite(f)) and np.all(np.isfinite(p))):
+            raise ValueError(f'calibration loads: {f.shape} forces (N) at {p.shape} points (m); allowed one '
+                             'finite (x, y, z) point per finite (x, y, z) force')
+        self._calibration_loads = (f, p)
+
+    def _sensor_wrench(self, o_ft):
+        """Force (N) and moment (N·m) at the sensor origin, ft_sensor frame, of every load beyond it."""
+        rot_t = o_ft.rotation.T
+        f = rot_t.dot(self.f_ext_base)
+        m = np.array([-self.cfg.handle_offset_m * f[1], self.cfg.handle_offset_m * f[0], 0.0])
+        if self.cfg.handle_mass_kg > 0.0:
+            w = rot_t.dot(self.cfg.handle_mass_kg * _GRAVITY)
+            f, m = f + w, m + np.cross(self._handle_com, w)
+        if self._calibration_loads is not None:
+            forces = self._calibration_loads[0] @ o_ft.rotation          # rows R^T f
+            f = f + forces.sum(axis=0)
+            m = m + np.cross(self._calibration_loads[1], forces).sum(axis=0)
+        return f, m
+
     def sample(self):
         """Read the sensors now: noisy, quantised potentiometers and the force sensor."""
         cfg = self.cfg
@@ -415,7 +473,12 @@ class Plant:
             q_meas /= cfg.pot_resolution_rad
             np.rint(q_meas, out=q_meas)
             q_meas *= cfg.pot_resolution_rad
-        if any(self.f_ext_base.tolist()):
+        if self.cfg.handle_mass_kg > 0.0 or self._calibration_loads is not None:
+            f_sensor, moment = self._sensor_wrench(self.model.fk_frames(self.q)[1])
+            if cfg.crosstalk_enabled:
+                f_sensor = f_sensor + self._crosstalk.dot(moment)
+            f_meas = f_sensor + self._force_bias
+        elif any(self.f_ext_base.tolist()):
             o_ft = self.model.fk_frames(self.q)[1]
             f_sensor = o_ft.rotation.T.dot(self.f_ext_base)
             if cfg.crosstalk_enabled:

@@ -406,3 +406,29 @@ def test_joint3_identifies_as_the_papers_model(make_plant, model):
     assert a2 == pytest.approx(PAPER_A[1], abs=0.05)
     assert b == pytest.approx(PAPER_B, rel=0.15)
     assert abs(1.0 + a1 + a2) < 1e-2
+
+
+@pytest.mark.parametrize('crosstalk', [True, False])
+def test_handle_weight_and_calibration_loads_read_through_the_moment_crosstalk(quiet_plant, model, crosstalk):
+    """r = f + X m + b of every load beyond the gauges: the handle's weight at its centre of mass in
+    two poses, and a known force at a jig point; sensor_model() states the same model."""
+    plant = quiet_plant(crosstalk_enabled=crosstalk, handle_mass_kg=0.4, handle_com_m=[0.0, 0.01, 0.05])
+    truth = plant.sensor_model()
+    x = truth['moment_gain']
+    assert np.any(x) == crosstalk and truth['handle_mass_kg'] == 0.4
+    for q in ([0.0, 0.2, -1.9], [0.3, 1.1, -1.2]):
+        plant.reset(q)
+        rot = model.fk_frames(plant.q)[1].rotation
+        w = rot.T @ np.array([0.0, 0.0, -0.4 * 9.80665])
+        expected = w + x @ np.cross([0.0, 0.01, 0.05], w) + truth['bias_n']
+        np.testing.assert_allclose(plant.sample().force_sensor, expected, atol=1e-9)
+        force, point = np.array([5.0, -20.0, 3.0]), np.array([0.1, 0.0, 0.2])
+        plant.set_calibration_loads([force], [point])
+        fs = rot.T @ force
+        np.testing.assert_allclose(plant.sample().force_sensor,
+                                   expected + fs + x @ np.cross(point, fs), atol=1e-9)
+        plant.set_calibration_loads(None)
+    with pytest.raises(ValueError, match='calibration loads'):
+        plant.set_calibration_loads([[1.0, 2.0, 3.0]], [[0.0, 0.0]])
+    with pytest.raises(SimConfigError, match='handle_com_m'):
+        PlantConfig(handle_com_m=[0.0, 0.0]).validate()
