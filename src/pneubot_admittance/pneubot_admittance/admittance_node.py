@@ -30,6 +30,7 @@ from pneubot_admittance.errors import AdmittanceConfigError, AdmittanceInputErro
 from pneubot_admittance.impedance import AXES, DEFAULT_MAX_POLE_HZ, MINIMUM_USABLE, PARAMETER_SPECS, AxisImpedance
 from pneubot_description.errors import ModelConfigError, UnreachableError
 from pneubot_description.model import JOINT_NAMES, RobotModel
+from pneubot_common.force_model import ForceModelError, load_force_calibration
 from pneubot_common.node_support import (CONTROL_DEPTH, JointStateInput, Refusals, create_draining_subscription,
                                          drain, latched_qos, parameter_descriptor as _desc, run_node, sample_depth,
                                          stamp_to_ns as _stamp_ns)
@@ -70,13 +71,17 @@ class AdmittanceNode(Node):
                 self.model.lower[0], self.model.upper[0], read_only=True))
         p('tare_window_s', 0.5, _desc('s, window of recent samples averaged by admittance/tare',
                                       0.05, 2.0, read_only=True))
+        p('force_calibration_file', '', _desc('force calibration in use (./pneubot calibrate force --loads): '
+                                              'cross-talk and the handle\'s payload; empty: none', read_only=True))
+        cal_file = gp('force_calibration_file')
+        force_model, self.calibration = load_force_calibration(cal_file) if cal_file else (None, None)
         p('reference_timeout_s', 0.1, _desc('s, no therapy/reference this long: the state says reference_stale '
                                             '(the last reference is held)', 0.01, 10.0, read_only=True))
 
         axes = {a: AxisImpedance(gp(f'stiffness.{a}'), gp(f'damping.{a}'), gp(f'mass.{a}')) for a in AXES}
         self.rule = AdmittanceRule(self.model, self.dt, axes, gp('limits.max_pole_hz'), gp('force.lowpass_hz'),
                                    gp('force.deadband_n'), joint1_rad=gp('hold.joint1'),
-                                   tare_window_s=gp('tare_window_s'))
+                                   tare_window_s=gp('tare_window_s'), force_model=force_model)
         self.reference_timeout_ns = int(gp('reference_timeout_s') * 1e9)
 
         self.q, self.q_stamp_ns = None, None     # latest measured joint angles (rad) and their stamp
@@ -111,7 +116,10 @@ class AdmittanceNode(Node):
         self.get_logger().info(
             f'pneubot_admittance at {gp("rate_hz"):g} Hz: K = ({k[0].stiffness:g}, {k[1].stiffness:g}) N/m, '
             f'C = ({k[0].damping:g}, {k[1].damping:g}) N·s/m, M = ({k[0].mass:g}, {k[1].mass:g}) kg '
-            f'(task x, y); holding the measured end-point until therapy/reference')
+            f'(task x, y); force calibration: '
+            + (f'{self.calibration.file} of {self.calibration.date} (sha256 {self.calibration.sha256[:12]}), '
+               f'handle {force_model.mass_kg:.3f} kg' if self.calibration else 'none')
+            + '; holding the measured end-point until therapy/reference')
 
     # ------------------------------------------------------------------ inputs
     def _on_joint_states(self, msg):
@@ -267,7 +275,7 @@ class AdmittanceNode(Node):
 
 def main(args=None):
     return run_node(AdmittanceNode, args, name='pneubot_admittance', log_fatal=True,
-                    config_errors=(AdmittanceConfigError, ModelConfigError, UnreachableError,
+                    config_errors=(AdmittanceConfigError, ModelConfigError, UnreachableError, ForceModelError,
                                    InvalidParameterValueException))
 
 

@@ -4,10 +4,14 @@ Per sample k (docs/design.md, "One control cycle", step 2; docs/method.md,
 sections 8 and 9), with q the measured joint angles (rad) and f_s the force
 the patient applies to the robot in the ``ft_sensor`` frame (N):
 
-1. frame and tare: the sensor's bias b (N, fixed in the sensor frame, taken by
-   ``tare``) is removed before the rotation, so the tare holds at any pose,
+1. calibration, frame and tare: the handle's own weight w(R) in the sensor's
+   orientation R and the moment cross-talk are removed with the calibration in
+   use (``force_model``, :class:`pneubot_common.force_model.SensorLoadModel`;
+   none: w = 0, no cross-talk), and the sensor's bias b (N, fixed in the sensor
+   frame, taken by ``tare`` as the mean of f_s - w(R)) before the rotation, so
+   the tare holds at any pose and a handle turned at rest reads no force,
 
-   .. math:: f_{task} = R_{task,sensor}(q) (f_s - b), \\qquad
+   .. math:: f_{task} = R_{task,sensor}(q) (I + X [p]_\\times)^{-1} (f_s - w(R) - b), \\qquad
              R_{task,sensor} = R_{base,task}^T R_{base,sensor}
 
    keeping task (x, y) and dropping the lateral z, which the 2-D stack cannot
@@ -43,7 +47,10 @@ end-point, so a demand computed before the reset is already where the floating
 arm is; on the transition to OK the filter is cleared again and p_ref
 re-anchored at the next sample's measured end-point: the restart is bumpless.
 A change of K, C or M keeps the filter state (docs/design.md, "Parameters users
-set at run time"): x_i does not jump.
+set at run time"): x_i does not jump. Nor does a tare: it changes the force from
+the next sample on and leaves the filter state and the reference as they are, so
+the commanded end-point moves on from where it was (the filter has no direct
+feed-through: one sample moves x_i by at most dt/C times the force's change).
 
 Example
 -------
@@ -163,6 +170,8 @@ class AdmittanceRule:
         s of recent samples a ``tare`` averages: max(2, round(tare_window_s / dt_s)) samples.
     mapping : TaskMapping, optional
         A mapping to share (its construction takes a moment).
+    force_model : pneubot_common.force_model.SensorLoadModel, optional
+        The force calibration in use (cross-talk, grip point, the handle's payload); None: none.
 
     Raises
     ------
@@ -171,7 +180,7 @@ class AdmittanceRule:
     """
 
     def __init__(self, model, dt_s, axes=None, max_pole_hz=DEFAULT_MAX_POLE_HZ, lowpass_hz=0.0, deadband_n=0.0,
-                 joint1_rad=None, tare_window_s=0.5, mapping=None):
+                 joint1_rad=None, tare_window_s=0.5, mapping=None, force_model=None):
         self.model = model
         self.dt_s = float(dt_s)
         self.filter = ImpedanceFilter(self.dt_s, axes, max_pole_hz)
@@ -182,6 +191,7 @@ class AdmittanceRule:
                                 input_error=ForceInputError)
         self._angles = JointAngleCheck(model.joint_names, model.lower, model.upper, ANGLE_MARGIN_RAD,
                                        error=AdmittanceInputError)
+        self.force_model = force_model
         self.reference = None            # task (x, y) in force, m
         self.anchor_pending = True       # re-anchor the reference at the measured end-point
         self.q_demand = None             # previous joint demand, rad (seeds the nearest-point search)
@@ -304,10 +314,15 @@ class AdmittanceRule:
         if reference is not None:
             self.set_reference(reference)
         o_task, o_ft = self.model.fk_frames(q)
-        # The bias is fixed in the sensor frame: remove it there, before the rotation, so the
-        # tare stays right as the arm turns.
-        f_raw = sensor_to_task(self.sensor_tare.remove(f_sensor), o_task.rotation.T @ o_ft.rotation)
-        self.sensor_tare.record(f_sensor)
+        # The handle's weight in this orientation, then the bias, fixed in the sensor frame: both
+        # removed there, before the rotation, so the tare stays right as the arm turns.
+        model = self.force_model
+        f_free = f_sensor if model is None else f_sensor - model.gravity_reading(o_ft.rotation)
+        f_push = self.sensor_tare.remove(f_free)
+        if model is not None:
+            f_push = model.unmix @ f_push
+        f_raw = sensor_to_task(f_push, o_task.rotation.T @ o_ft.rotation)
+        self.sensor_tare.record(f_free)
         force = self.conditioner.update(f_raw)
         offset = np.array(self.filter.update(force[0], force[1]))
         tau = self.mapping.external_torques(q, force)

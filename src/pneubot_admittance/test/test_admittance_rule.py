@@ -252,3 +252,75 @@ def test_bad_input_is_refused_naming_the_field_and_changes_nothing(model, mappin
     with pytest.raises(AdmittanceInputError, match='reference'):
         spoilt.set_reference((math.inf, 0.4))
     assert spoilt.reference == pytest.approx(model.home_xy, abs=1e-9)     # the anchor stays
+
+
+# ------------------------------------------------------------------------------ calibration in use
+
+X_SIM = np.array([[0.0, 1.5, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])      # config/sim.yaml cross-talk
+GRIP_M = np.array([0.0, 0.0, 0.08])
+
+
+def handle_model(mass_kg=0.4):
+    from pneubot_common.force_model import SensorLoadModel
+    return SensorLoadModel(X_SIM, GRIP_M, mass_kg, mass_kg * np.array([0.0, 0.0, 0.05]))
+
+
+def test_a_handle_turned_at_rest_reads_no_force_and_a_push_reads_true(model, mapping):
+    """The 0.4 kg handle tared at home and then turned over 0.25 rad (the arm moved, nobody touching it):
+    with the calibration in use the force stays 0 (to 1e-9 N) and a push reads as applied; without it
+    the handle's weight and the cross-talk read as a push of 0.5 N and more."""
+    cal = handle_model()
+    mix = np.eye(3) + X_SIM @ np.array([[0.0, -0.08, 0.0], [0.08, 0.0, 0.0], [0.0, 0.0, 0.0]])
+
+    def read(q, push=(0.0, 0.0)):
+        _, o_ft = model.fk_frames(q)
+        f = model.rotation_task_sensor(q).T @ np.array([push[0], push[1], 0.0])
+        return mix @ f + cal.gravity_reading(o_ft.rotation) + BIAS_SENSOR_N
+
+    q_home = model.ik(model.home_xy)
+    rules = {'calibrated': make_rule(model, mapping, force_model=cal), 'none': make_rule(model, mapping)}
+    for rule in rules.values():
+        for _ in range(50):
+            rule.update(q_home, read(q_home))
+        assert rule.tare().ok
+    worst = {}
+    for name, rule in rules.items():
+        errs = []
+        for xy in ([-0.05, 0.60], [0.15, 0.50], [-0.25, 0.35]):
+            q = model.ik(xy)
+            errs.append(np.max(np.abs(rule.update(q, read(q)).force_task)))
+            step = rule.update(q, read(q, (6.0, -4.0)))
+            errs.append(np.max(np.abs(step.force_task - [6.0, -4.0])))
+        worst[name] = max(errs)
+    print(f'worst force error over three poses, at rest and pushed: {worst}')
+    assert worst['calibrated'] < 1e-9
+    assert worst['none'] > 0.5
+
+
+def test_a_tare_never_makes_the_commanded_end_point_jump(model, mapping):
+    """A 5 N drift of the bias has moved the end-point 50 mm (K = 100 N/m); the tare then zeroes the
+    force. Across it, the commanded end-point moves by at most dt/C * 5 N = 1 mm per sample (the
+    filter's largest step for that change of force), never the 50 mm back at once; the reference is
+    not re-anchored; and the offset then returns smoothly (monotonic) to 0."""
+    rule = make_rule(model, mapping, force_model=handle_model(), tare_window_s=0.2)
+    rule.on_safety(True)
+    q = model.ik(model.home_xy)
+    _, o_ft = model.fk_frames(q)
+    at_rest = handle_model().gravity_reading(o_ft.rotation) + BIAS_SENSOR_N
+    drift = model.rotation_task_sensor(q).T @ np.array([0.0, 5.0, 0.0])
+    for _ in range(20):
+        rule.update(q, at_rest)
+    assert rule.tare().ok
+    steps = [rule.update(q, at_rest + drift) for _ in range(600)]
+    before = steps[-1]
+    assert before.offset_xy[1] == pytest.approx(0.05, abs=1e-3)
+    assert rule.tare().ok
+    after = [rule.update(q, at_rest + drift) for _ in range(300)]
+    cmd = np.array([before.commanded_xy] + [s.commanded_xy for s in after])
+    jumps = np.linalg.norm(np.diff(cmd, axis=0), axis=1)
+    print(f'largest commanded step across the tare {jumps.max() * 1e3:.3f} mm; offset before '
+          f'{before.offset_xy[1] * 1e3:.1f} mm, 3 s after {after[-1].offset_xy[1] * 1e3:.2f} mm')
+    assert jumps.max() <= DT_S / 50.0 * 5.0 + 1e-9
+    assert np.all(np.diff(cmd[:, 1]) <= 1e-12)
+    assert after[0].reference_xy == pytest.approx(before.reference_xy)
+    assert abs(after[-1].offset_xy[1]) < 0.05 * math.exp(-2.5) and after[-1].force_task == pytest.approx(0.0, abs=1e-9)
