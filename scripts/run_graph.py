@@ -10,6 +10,7 @@
     ./pneubot up --nodes sim,servo  a chosen set
     ./pneubot up --lockstep         the simulator in lockstep, every node on /clock
     ./pneubot up --namespace left   the whole graph under /left (several robots, one network)
+    ./pneubot up --force-calibration FILE   the admittance applies it, the recorder names it in session.yaml
     ./pneubot up --no-rt            the control processes at normal priority (no SCHED_FIFO)
 
 Runs until Ctrl-C or SIGTERM, then stops every node within 2 s. Reports the name
@@ -54,6 +55,9 @@ def parse(argv):
                    help='the console (implies --console) also serves Foxglove on 127.0.0.1:8765 (console --foxglove)')
     p.add_argument('--nodes', help='comma-separated subset of: ' + ', '.join(NODES))
     p.add_argument('--lockstep', action='store_true', help='simulator in lockstep (use_sim_time)')
+    p.add_argument('--force-calibration', metavar='FILE',
+                   help='force calibration in use (./pneubot calibrate force --loads): to the admittance '
+                        'and the recorder (session.yaml names it)')
     p.add_argument('--no-reset', action='store_true', help='leave the safety latch as it starts')
     p.add_argument('--join-timeout', type=float, default=20.0, help='s to wait for every node')
     p.add_argument('--duration', type=float, default=0.0, help='stop after this many s (0: run on)')
@@ -128,6 +132,9 @@ def main(argv=None):
                 # The lifecycle driver configures and activates itself once started (autostart);
                 # until active it writes only the safe state to the valves.
                 node_args = ['--ros-args', '-p', 'autostart:=true'] + node_args
+            if n in ('admittance', 'recorder') and args.force_calibration:
+                node_args = ['--ros-args', '-p',
+                             f'force_calibration_file:={os.path.abspath(args.force_calibration)}'] + node_args
             if n == 'assist' and args.assist:
                 node_args = ['--ros-args', '-p', 'enabled:=true'] + node_args
             if args.lockstep:

@@ -26,6 +26,7 @@ from pneubot_session.bagwriter import STORAGES, BagWriterError, SessionWriter, T
 from pneubot_session.record_qos import message_class, offered_qos, subscription_profile
 from pneubot_session.recorder_params import RECORDER_PARAMETERS
 from pneubot_session.recorder_status import STATUS_PERIOD_S, recorder_status
+from pneubot_common.force_model import ForceModelError, load_force_calibration
 from pneubot_session.sessionmeta import (
     SessionMeta, SessionMetaError, split_dirs, utc_iso, utc_stamp)
 
@@ -54,7 +55,9 @@ class RecorderNode(Node):
         self._meta = SessionMeta(patient_id=p['patient_id'] or None, preset=p['preset'],
                                  trajectory=p['trajectory'],
                                  mode=p['mode'] if p['mode'] != 'auto' else 'unknown',
-                                 storage=p['storage'], split_s=float(p['split_s']))
+                                 storage=p['storage'], split_s=float(p['split_s']),
+                                 force_calibration=(load_force_calibration(p['force_calibration_file'])[1].to_dict()
+                                                    if p['force_calibration_file'] else None))
         self._p = p
         try:
             self._exclude = [re.compile(x) for x in p['exclude'] if x]
@@ -289,7 +292,7 @@ class RecorderNode(Node):
 def main(args=None):
     # SIGINT and SIGTERM end the spin; on_stop then closes the current split cleanly.
     return run_node(RecorderNode, args, name='pneubot_recorder',
-                    config_errors=(BagWriterError, SessionMetaError, ParameterException),
+                    config_errors=(BagWriterError, SessionMetaError, ParameterException, ForceModelError),
                     on_stop=lambda node: node.close())
 
 if __name__ == '__main__':

@@ -14,6 +14,8 @@ RECORDER_PARAMETERS = (
     ('patient_id', '', 'pseudonymous patient id, e.g. P0042 (no names: see sessionmeta)', None),
     ('preset', '', 'impedance preset of the session, e.g. test1', None),
     ('trajectory', '', 'therapy trajectory of the session, e.g. extend_retract', None),
+    ('force_calibration_file', '', 'force calibration in use (the admittance\'s), named in session.yaml; '
+     'empty: none', None),
     ('mode', 'auto', 'sim, hardware, or auto (from the nodes in the graph)', None),
     ('autostart', True, 'start recording at once (else on recorder/start)', None),
     ('exclude', Parameter.Type.STRING_ARRAY,

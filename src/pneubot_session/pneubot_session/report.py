@@ -106,7 +106,10 @@ def write_markdown(data, numbers, figures, path):
                   f'- recorded {m["start"]} to {m["end"] or "(no end: recorder killed)"} UTC; '
                   f'{"simulated time" if m["sim_time"] else "wall-clock"} stamps; closed cleanly: '
                   f'{m["closed_cleanly"]}; messages lost: {m["lost"]}'
-                  + (f'; recovered splits: {", ".join(m["recovered"])}' if m['recovered'] else '')]
+                  + (f'; recovered splits: {", ".join(m["recovered"])}' if m['recovered'] else ''),
+                  '- force calibration: ' + (f'`{m["force_calibration"]["file"]}` of {m["force_calibration"]["date"]} '
+                                             f'(sha256 {m["force_calibration"]["sha256"][:16]})'
+                                             if m.get('force_calibration') else 'none')]
     lines += [f'- actual end-point: {n["actual_source"] or "not available"}', '']
     lines += ['## Topics', '', '| topic | type | messages |', '|---|---|---|']
     for topic, e in sorted(data.present.items()):

@@ -212,7 +212,8 @@ def compute_numbers(data, model=None):
         m = data.meta
         n['meta'] = {'patient_id': m.patient_id, 'preset': m.preset, 'trajectory': m.trajectory,
                      'mode': m.mode, 'start': m.start, 'end': m.end, 'sim_time': m.sim_time,
-                     'closed_cleanly': m.closed_cleanly, 'recovered': m.recovered, 'lost': m.lost}
+                     'closed_cleanly': m.closed_cleanly, 'recovered': m.recovered, 'lost': m.lost,
+                     'force_calibration': m.force_calibration}
     n['duration_s'] = session_duration_s(data)
     n['missing_topics'] = data.missing
 

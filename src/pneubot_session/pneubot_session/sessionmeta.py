@@ -19,6 +19,8 @@ A session folder holds the rosbag2 splits (``split_0000/``, ...) and
       splits: [split_0000, split_0001]
       recovered: []              # splits rebuilt by `pneubot recover`
       lost: 0                    # messages received but not written (all topics)
+      force_calibration: {file: /abs/force_cal.yaml, date: '2025-02-27T08:00:00Z', sha256: 3f...}
+                                 # the force calibration in use (null: none)
       topics: {/joint_states: {type: sensor_msgs/msg/JointState, received: 6000, written: 6000}}
 
 No names and no health data: the patient is a pseudonym checked by
@@ -173,6 +175,7 @@ class SessionMeta:
     recovered: list = field(default_factory=list)
     lost: int = 0
     topics: dict = field(default_factory=dict)
+    force_calibration: dict | None = None
 
     def __post_init__(self):
         self.patient_id = validate_patient_id(self.patient_id)
@@ -182,6 +185,11 @@ class SessionMeta:
             raise SessionMetaError(f'mode = {self.mode!r} is not one of {", ".join(MODES)}')
         if not self.split_s > 0:
             raise SessionMetaError(f'split_s = {self.split_s!r} s must be > 0 s')
+        cal = self.force_calibration
+        if cal is not None and (not isinstance(cal, dict) or set(cal) != {'file', 'date', 'sha256'}
+                                or not all(isinstance(v, str) for v in cal.values())):
+            raise SessionMetaError(f'force_calibration = {cal!r}: allowed null or {{file, date, sha256}} '
+                                   '(strings)')
 
     def add_counts(self, received, written, types, lost_in_transport=None, superseded=None):
         """Add one recording interval's per-topic counts.

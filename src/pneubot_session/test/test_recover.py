@@ -194,6 +194,13 @@ def test_session_yaml_round_trips_and_refuses_free_text(tmp_path):
     with pytest.raises(SessionMetaError, match='mode'):
         SessionMeta(mode='clinic')
     assert Path(tmp_path / 'session.yaml').is_file()
+    # The force calibration in use: file, date, hash; round trips, and nothing else is taken.
+    cal = {'file': '/data/force_cal.yaml', 'date': '2026-01-02T03:04:05Z', 'sha256': 'ab' * 32}
+    meta.force_calibration = cal
+    meta.write(tmp_path)
+    assert SessionMeta.read(tmp_path).force_calibration == cal
+    with pytest.raises(SessionMetaError, match='force_calibration'):
+        SessionMeta(force_calibration={'file': '/data/force_cal.yaml', 'note': 'free text'})
 
 
 def test_messages_lost_in_transport_count_as_lost_across_recording_intervals(tmp_path):

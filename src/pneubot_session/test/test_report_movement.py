@@ -90,3 +90,18 @@ def test_a_session_with_tremor_is_less_smooth(tmp_path, types):
     assert agg['sparc_mean'] < -1.6 and agg['speed_peaks_mean'] > 1
     assert agg['dimensionless_jerk_mean'] > 10 * 666.0
     assert not math.isnan(agg['path_length_ratio_mean']) and agg['path_length_ratio_mean'] > 1.01
+
+
+def test_the_report_names_the_force_calibration_of_the_session(tmp_path, types):
+    """session.yaml's force_calibration (file, date, sha256) is named in report.md; none says none."""
+    from pneubot_session.sessionmeta import SessionMeta
+    session = write_therapy_session(tmp_path / 'cal', types)
+    meta = SessionMeta.read(session)
+    meta.force_calibration = {'file': '/data/force_cal.yaml', 'date': '2026-01-02T03:04:05Z',
+                              'sha256': '0123456789abcdef' * 4}
+    meta.write(session)
+    md = make_report(session, progress=False).markdown.read_text()
+    assert ('- force calibration: `/data/force_cal.yaml` of 2026-01-02T03:04:05Z (sha256 0123456789abcdef)'
+            in md)
+    plain = write_therapy_session(tmp_path / 'plain', types)
+    assert '- force calibration: none' in make_report(plain, progress=False).markdown.read_text()
