@@ -58,9 +58,12 @@ class ImpedanceLoop:
         End of the tare window, s.
     mapping : TaskMapping, optional
         Shared workspace mapping (its construction takes a moment).
+    force_model : pneubot_common.force_model.SensorLoadModel, optional
+        The force calibration in use (the admittance's ``force_calibration_file``); None: none.
     """
 
-    def __init__(self, model, servo_config, stiffness, damping, dt_s, reference, t_start_s, mapping=None):
+    def __init__(self, model, servo_config, stiffness, damping, dt_s, reference, t_start_s, mapping=None,
+                 force_model=None):
         from pneubot_admittance.admittance_rule import AdmittanceRule
         from pneubot_admittance.impedance import AxisImpedance
         from pneubot_admittance.mapping import TaskMapping
@@ -69,7 +72,8 @@ class ImpedanceLoop:
         self.reference = reference
         self.t_start_s = float(t_start_s)
         self.rule = AdmittanceRule(model, dt_s, {a: AxisImpedance(stiffness, damping) for a in ('x', 'y')},
-                                   tare_window_s=self.t_start_s, mapping=mapping or TaskMapping(model))
+                                   tare_window_s=self.t_start_s, mapping=mapping or TaskMapping(model),
+                                   force_model=force_model)
         self.rule.on_safety(False)          # latched until t_start_s, as the graph starts
         self.servo = Servo(servo_config, model)
         self.hold_xy = np.asarray(model.home_xy, dtype=float)

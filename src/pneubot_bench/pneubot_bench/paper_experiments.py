@@ -369,7 +369,7 @@ def exp_task_space(bench):
 
 # ---------------------------------------------------------------------------------------- 5 impedance
 
-def _impedance_run(bench, stiffness, damping, amplitude_n, crosstalk, moving, reps, servo_config):
+def _impedance_run(bench, stiffness, damping, amplitude_n, crosstalk, moving, reps, servo_config, force_model=None):
     from pneubot_admittance.impedance import AxisImpedance, ImpedanceFilter
     from pneubot_sim.batch import run_scenario
     from pneubot_sim.patient import Patient, PatientConfig
@@ -378,7 +378,7 @@ def _impedance_run(bench, stiffness, damping, amplitude_n, crosstalk, moving, re
     hold = np.asarray(bench.model.home_xy, dtype=float)
     plant = bench.plant({'crosstalk_enabled': bool(crosstalk)})
     loop = ImpedanceLoop(bench.model, servo_config, stiffness, damping, plant.dt_control,
-                         ref_fn if moving else (lambda t: hold), T_TARE_S, bench.mapping)
+                         ref_fn if moving else (lambda t: hold), T_TARE_S, bench.mapping, force_model)
     patient = Patient(PatientConfig(kind='circle', amplitude_n=amplitude_n, frequency_hz=PUSH_HZ,
                                     start_s=T_TARE_S, ramp_s=1.0))
     duration = T_TARE_S + traj.duration_s
@@ -401,6 +401,10 @@ def _impedance_run(bench, stiffness, damping, amplitude_n, crosstalk, moving, re
     }, (out, ref, off)
 
 
+def _xt_label(crosstalk):
+    return 'calibrated' if crosstalk == 'calibrated' else ('on' if crosstalk else 'off')
+
+
 def exp_impedance(bench):
     """Experiment 5: the paper's five (K, C, force) tests, reference held and moving, cross-talk off and on.
 
@@ -414,19 +418,26 @@ def exp_impedance(bench):
     results = {}
     traces = {}
     sim_s = wall_s = 0.0
+    # The force calibration procedure on the same plant (./pneubot calibrate force --loads --sim), its
+    # handle as config/sim.yaml has it; the calibrated runs give its model to the admittance.
+    from pneubot_bench.calibrate_sim import run as calibrate
+    cal, _truth, cal_check = calibrate(seed=bench.seed + 1, handle_mass_kg=0.0, say=lambda _s: None)
     for test, (k, c, amp) in IMPEDANCE_TESTS.items():
-        for crosstalk in (False, True):
+        for crosstalk in (False, True, 'calibrated'):
             for moving in (False, True):
-                r, tr = _impedance_run(bench, k, c, amp, crosstalk, moving, reps, servo_cfg)
+                r, tr = _impedance_run(bench, k, c, amp, bool(crosstalk), moving, reps, servo_cfg,
+                                       cal.model if crosstalk == 'calibrated' else None)
                 results[(test, crosstalk, moving)] = r
                 sim_s += r['sim_s']
                 wall_s += r['wall_s']
-                if crosstalk and moving:
+                if crosstalk is True and moving:
                     traces[test] = tr
     exp.data = {'repetitions': reps, 'servo': 'pole placement 0.3±0.05i, first-order H at 6 Hz (the paper\'s), '
                                             'feed-forward',
                 'batch_rtf': sim_s / wall_s,
-                'results': {f'test{t} crosstalk {"on" if x else "off"} {"moving" if m else "held"}': v
+                'calibration': {'worst_entry_pct': cal_check['worst_entry_pct'],
+                                'crosstalk': cal.crosstalk.tolist()},
+                'results': {f'test{t} crosstalk {_xt_label(x)} {"moving" if m else "held"}': v
                             for (t, x, m), v in results.items()}}
     fid_held = max(max(results[(t, False, False)]['fidelity']) for t in IMPEDANCE_TESTS)
     worst_moving = max(max(results[(t, False, True)]['worst_mm']) for t in IMPEDANCE_TESTS)
@@ -441,6 +452,18 @@ def exp_impedance(bench):
             f'test {test}: worst error x / y, moving, cross-talk off / on (mm)',
             f'{fmt(m["worst_mm"][0])} / {fmt(m["worst_mm"][1])}; {fmt(mx["worst_mm"][0])} / '
             f'{fmt(mx["worst_mm"][1])}'))
+    ratios = [results[(t, 'calibrated', m)]['offset_vs_ideal'][a]
+              / max(results[(t, False, m)]['offset_vs_ideal'][a], 1e-12)
+              for t in IMPEDANCE_TESTS for m in (False, True) for a in (0, 1)]
+    worst_on = max(max(results[(t, True, m)]['offset_vs_ideal']) for t in IMPEDANCE_TESTS for m in (False, True))
+    worst_cal = max(max(results[(t, 'calibrated', m)]['offset_vs_ideal'])
+                    for t in IMPEDANCE_TESTS for m in (False, True))
+    exp.rows.append(Row('offset vs ideal sensor, worst of tests 1-5 held and moving: cross-talk on / calibrated',
+                        f'{fmt(worst_on)} / {fmt(worst_cal)}', ''))
+    exp.rows.append(Row('calibrated / cross-talk off, offset vs ideal sensor, worst test, reference and axis',
+                        fmt(max(ratios)), '',
+                        Check('offset vs ideal sensor after calibration, times the cross-talk-off figure of the '
+                              'same test', max(ratios), '<=', 1.2)))
     exp.rows.append(Row('worst fidelity, tests 1-5, held, cross-talk off', fmt(fid_held), '',
                         Check('impedance fidelity, held reference, cross-talk off', fid_held, '<=', 0.20)))
     exp.rows.append(Row('worst error, tests 1-5, moving, cross-talk off (mm)', fmt(worst_moving), '',
@@ -451,7 +474,7 @@ def exp_impedance(bench):
     for (test, crosstalk, moving), r in results.items():
         k, c, amp = IMPEDANCE_TESTS[test]
         lines.append(
-            f'| {test} | {k:g}, {c:g}, {amp:g} N | {"on" if crosstalk else "off"} | {"moving" if moving else "held"} '
+            f'| {test} | {k:g}, {c:g}, {amp:g} N | {_xt_label(crosstalk)} | {"moving" if moving else "held"} '
             f'| {fmt(r["rms_mm"][0])} / {fmt(r["rms_mm"][1])} | {fmt(r["worst_mm"][0])} / {fmt(r["worst_mm"][1])} '
             f'| {fmt(r["offset_rms_mm"][0])} / {fmt(r["offset_rms_mm"][1])} '
             f'| {fmt(r["fidelity"][0])} / {fmt(r["fidelity"][1])} '
@@ -463,6 +486,11 @@ def exp_impedance(bench):
                      'the plant\'s ground-truth end-point; offset = what the filter computed from the force it '
                      'received; "offset vs ideal sensor" = RMS(offset - offset from the true force) / RMS of the '
                      'latter: the cross-talk\'s (and noise\'s) share.')
+    exp.notes.append('"calibrated": cross-talk on, the admittance given the force calibration that '
+                     './pneubot calibrate force --loads --sim fits on this plant (worst entry error against the '
+                     f'simulator\'s sensor model {cal_check["worst_entry_pct"]:.3f} %): the floor asks its "offset '
+                     'vs ideal sensor" within 1.2 times the cross-talk-off figure of the same test, reference and '
+                     'axis.')
     exp.notes.append('Cross-talk does not enter the error against reference + offset directly (the offset is '
                      'computed from the corrupted force): it changes the offset itself, and the feed-forward '
                      'then opposes a wrong torque. Its effect on the rendered impedance is the last column.')
