@@ -13,8 +13,8 @@ samples ``dt`` apart, the backward difference smoothed by an exponential
 discretisation of :math:`\\tau \\dot y = u - y`, :math:`\\tau = 1 / (2 \\pi f_c)`
 (:meth:`VelocityEstimator.from_cutoff`).  The servo and the driver set the
 filter by its cut-off (``velocity_filter_hz``, ``loop.velocity_cutoff``, both
-:data:`DEFAULT_CUTOFF_HZ` by default); the sim holds a gain per sample
-(``VELOCITY_GAIN``), a cut-off that scales with its rate.  Samples that come
+:data:`DEFAULT_CUTOFF_HZ` by default), the sim by its own
+(``pneubot_sim.sim_cycle.VELOCITY_CUTOFF_HZ``, 5.68 Hz).  Samples that come
 with their own times (``update(q, t_s)``, the driver's, read when the I/O
 answers) are differenced over their real interval, :math:`a` recomputed from
 :math:`f_c` for each.  The first sample after a start or reset has no

@@ -21,9 +21,11 @@ import numpy as np
 from pneubot_common.estimate import VelocityEstimator
 from pneubot_common.safety import SafetyInputs, samples_fresh
 
-__all__ = ['SimCycle', 'Refusal', 'VELOCITY_GAIN', 'PATIENT_FORCE_LIMIT_N']
+__all__ = ['SimCycle', 'Refusal', 'VELOCITY_CUTOFF_HZ', 'PATIENT_FORCE_LIMIT_N']
 
-VELOCITY_GAIN = 0.3            # per sample, low-pass gain of the velocity estimate (5.7 Hz at 100 Hz)
+# Hz, low-pass cut-off of the velocity estimate that damps the float state: the per-sample gain
+# 0.3 at 100 Hz, which the sim had before it was set by its cut-off like the servo's and the driver's.
+VELOCITY_CUTOFF_HZ = -math.log(0.7) / (2.0 * math.pi * 0.01)     # 5.68 Hz
 PATIENT_FORCE_LIMIT_N = 200.0  # N per task axis, the largest sim/patient_wrench taken
 
 
@@ -57,7 +59,7 @@ class SimCycle:
         self.k_sim = 0
         self.gap_until = -1.0                 # s, the sensors are silent until then (fault injection)
         self.last_sample_t = None
-        self.velocity = VelocityEstimator(self.dt, VELOCITY_GAIN, len(self.joint_names))
+        self.velocity = VelocityEstimator.from_cutoff(VELOCITY_CUTOFF_HZ, self.dt, len(self.joint_names))
         self.saturation_count = 0
         self.refused_count = 0
         self.shape_refused = 0                # malformed commands refused here, before the safety module

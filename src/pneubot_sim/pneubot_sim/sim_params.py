@@ -9,6 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable, Optional
 
+from pneubot_common.checks import check_range
+from pneubot_common.errors import ConfigError
 from pneubot_sim.patient import PatientConfig
 
 __all__ = ['ParameterRow', 'PATIENT_PARAMETERS', 'INJECTION_PARAMETERS', 'patient_config', 'check_injection']
@@ -75,6 +77,9 @@ def patient_config(value: Callable[[str], object]) -> PatientConfig:
 def check_injection(name, value):
     """None if a fault injection parameter may take ``value``, else the reason (name, value, range)."""
     for row in INJECTION_PARAMETERS:
-        if row.name == name and not (row.lo <= float(value) <= row.hi):
-            return f'{name} = {value} s: allowed [{row.lo:g}, {row.hi:g}]'
+        if row.name == name:
+            try:
+                check_range(name, value, 's', row.lo, row.hi)
+            except ConfigError as exc:      # the message every setting's check gives (pneubot_common.checks)
+                return str(exc)
     return None

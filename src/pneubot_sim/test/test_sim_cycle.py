@@ -115,8 +115,8 @@ def test_parameter_tables_and_injection_ranges():
     names = [r.name for r in PATIENT_PARAMETERS + INJECTION_PARAMETERS]
     assert len(names) == len(set(names)) == 17
     assert check_injection('inject_sensor_gap_s', 60.0) is None
-    assert check_injection('inject_sensor_gap_s', 61.0) == 'inject_sensor_gap_s = 61.0 s: allowed [0, 60]'
-    assert check_injection('inject_cycle_delay_s', -0.1) == 'inject_cycle_delay_s = -0.1 s: allowed [0, 0.5]'
+    assert check_injection('inject_sensor_gap_s', 61.0) == 'inject_sensor_gap_s = 61.0 s: allowed range [0, 60] s'
+    assert check_injection('inject_cycle_delay_s', -0.1) == 'inject_cycle_delay_s = -0.1 s: allowed range [0, 0.5] s'
     assert check_injection('seed', 5) is None
     defaults = {r.name: r.default for r in PATIENT_PARAMETERS}
     cfg = patient_config(lambda n: {**defaults, 'patient.effort_start': 0.4}[n])
