@@ -26,7 +26,6 @@ from pneubot_console.library import ADMITTANCE_NODE
 from pneubot_console.live import AdmittanceSample, LiveState
 from pneubot_console.protocol import IMPEDANCE_PARAMS, answer
 from pneubot_msgs.msg import AdmittanceState, RecorderStatus, SafetyStatus, ServoState
-from sensor_msgs.msg import JointState
 
 TRAJECTORY_NODE = 'pneubot_trajectory'
 CALL_TIMEOUT_S = 3.0          # s: a service that has not answered by then is reported as silent
@@ -50,10 +49,10 @@ class ConsoleNode(Node):
         self.reader = HiddenReader(self, '_pneubot_console_reader')
         self.state_sub = self.reader.subscribe(AdmittanceState, 'admittance/state',
                                                QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
-        # The other heartbeats of live.HEARTBEATS: raw (never deserialised), only their arrival counts.
-        self.heartbeats = {topic: self.reader.node.create_subscription(
-            cls, topic, lambda _msg: None, QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
-            for topic, cls in (('servo/state', ServoState), ('joint_states', JointState))}
+        # The other heartbeat of live.HEARTBEATS: raw (never deserialised), only its arrival counts.
+        self.heartbeats = {'servo/state': self.reader.node.create_subscription(
+            ServoState, 'servo/state', lambda _msg: None,
+            QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)}
         self.create_subscription(SafetyStatus, 'safety/status', self._on_safety, latched_qos())
         self.create_subscription(RecorderStatus, 'recorder/status', self._on_recorder, latched_qos())
         self.triggers = {cmd: self.create_client(Trigger, srv) for cmd, srv in TRIGGERS.items()}

@@ -39,8 +39,10 @@ STALE_S = 0.5      # s without a new admittance/state: the live values are shown
 # process (Fast DDS's participant lease, 20 s by default); what shows at once is that it went
 # silent. Each of these nodes publishes its topic on every sample, whatever the safety state:
 # once heard, a topic silent for SILENT_S while its node is still listed counts as that node missing.
-HEARTBEATS = {'admittance/state': ('pneubot_admittance',), 'servo/state': ('pneubot_servo',),
-              'joint_states': PLANTS}
+# The plant has no heartbeat of its own: the servo and the admittance each publish once per
+# sample of /joint_states, so both silent at once is the plant silent (and they are not named).
+# One reader fewer on the control path's busiest topic (the sim sends every sample to each reader).
+HEARTBEATS = {'admittance/state': ('pneubot_admittance',), 'servo/state': ('pneubot_servo',)}
 SILENT_S = 0.5     # s
 
 
@@ -158,12 +160,17 @@ class LiveState:
             return node not in self.nodes or silent is not None, silent
         out = []
         plants = [p for p in PLANTS if p in self.nodes]
+        driven = [n for nodes in HEARTBEATS.values() for n in nodes]       # both answer every sample
+        silences = [None if wall_s is None else self.silent_s(n, wall_s) for n in driven]
+        plant_silent = all(x is not None for x in silences)
         if not plants:
             out.append(('pneubot_sim or pneubot_driver', None))
-        elif all(gone(p)[0] for p in plants):
-            out.append((plants[0], gone(plants[0])[1]))
+        elif plant_silent:
+            out.append((plants[0], min(silences)))
         for node in REQUIRED_NODES:
             missing, silent = gone(node)
+            if plant_silent and node in driven and node in self.nodes:
+                continue        # waiting for samples that do not come: the plant's silence, named above
             if missing:
                 out.append((node, silent))
         return out

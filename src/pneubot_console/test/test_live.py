@@ -96,21 +96,22 @@ def test_a_killed_node_still_listed_is_missing_once_its_heartbeat_is_silent():
     # its per-sample topic stops at once.
     live = LiveState()
     live.update_nodes(GRAPH)
-    for topic in ('admittance/state', 'servo/state', 'joint_states'):
+    for topic in ('admittance/state', 'servo/state'):
         live.update_heard(topic, 10.0)
     assert live.missing_nodes(10.0 + SILENT_S) == []           # at the limit: not yet
     live.update_heard('servo/state', 10.8)
-    live.update_heard('joint_states', 10.8)
     assert live.missing_nodes(10.8) == ['pneubot_admittance']
     assert live.warnings(10.8)[0] == 'node missing: pneubot_admittance (silent 0.8 s: stopped or died)'
     assert live.silent_s('pneubot_servo', 10.8) is None and live.silent_s('pneubot_trajectory', 10.8) is None
-    # Every heartbeat silent: the plant too (named as the one listed); the trajectory has none.
-    assert live.missing_nodes(12.0) == ['pneubot_sim', 'pneubot_servo', 'pneubot_admittance']
+    # Both heartbeats silent: no samples come, so the plant is named (the one listed), with the
+    # shorter silence, and not the servo and the admittance that wait for them; the trajectory has none.
+    assert live.missing_nodes(12.0) == ['pneubot_sim']
+    assert live.warnings(12.0)[0] == 'node missing: pneubot_sim (silent 1.2 s: stopped or died)'
     live.update_heard('admittance/state', 12.0)
-    assert 'pneubot_admittance' not in live.missing_nodes(12.0)
+    assert live.missing_nodes(12.0) == ['pneubot_servo']
     # A node never heard (the graph starting) is judged by the node list only.
     fresh = LiveState()
     fresh.update_nodes(GRAPH)
     assert fresh.missing_nodes(100.0) == []
-    with pytest.raises(ValueError, match="topic = 'wrench': one of admittance/state, servo/state, joint_states"):
+    with pytest.raises(ValueError, match="topic = 'wrench': one of admittance/state, servo/state"):
         fresh.update_heard('wrench', 1.0)
