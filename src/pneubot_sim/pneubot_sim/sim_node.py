@@ -189,11 +189,14 @@ class SimNode(Node):
         f = w.wrench.force
         f.x, f.y, f.z = s.force_sensor.tolist()
         self.pub_wrench.publish(w)
-        gt = self.msg_truth
-        gt.header.stamp = stamp
-        gt.position = s.q_true.tolist()
-        gt.velocity = s.qd_true.tolist()
-        self.pub_truth.publish(gt)
+        # The ground truth only while someone reads it (a recorder, a test): a publish with no reader
+        # still converts the message, about 0.1 ms of this cycle; the count is a tenth of that.
+        if self.pub_truth.get_subscription_count():
+            gt = self.msg_truth
+            gt.header.stamp = stamp
+            gt.position = s.q_true.tolist()
+            gt.velocity = s.qd_true.tolist()
+            self.pub_truth.publish(gt)
         if self.lockstep:
             self.pending_stamp = (stamp.sec, stamp.nanosec)
             self.wait_since = self.wall.now()
