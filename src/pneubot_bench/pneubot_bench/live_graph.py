@@ -269,18 +269,28 @@ class SimTiming:
     """The loop as the sim measures it: each /valve_state's stamp, round trip and demand age."""
 
     def __init__(self, node):
+        from rclpy.event_handler import SubscriptionEventCallbacks
+
         from pneubot_msgs.msg import ValveState
         self.active = False
         self.rows = []          # (stamp s, round trip s, demand age s)
-        node.create_subscription(ValveState, 'valve_state', self._on_valve, 1000)
+        # Messages this process lost (a starved bench: the sim's 1 s of history ran past it). Their
+        # stamps are missing here though the sim took those samples: not counted as skipped.
+        self.lost = 0
+        node.create_subscription(ValveState, 'valve_state', self._on_valve, 1000,
+                                 event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost))
 
     def _on_valve(self, msg):
         if self.active:
             self.rows.append((stamp_ns(msg.header.stamp) * 1e-9, msg.round_trip, msg.demand_age))
 
+    def _on_lost(self, status):
+        if self.active:
+            self.lost += int(status.total_count_change)
+
     def stats(self, dt_s):
         """See :func:`sim_loop_stats`."""
-        return sim_loop_stats(self.rows, dt_s)
+        return sim_loop_stats(self.rows, dt_s, lost=self.lost)
 
 
 BENCH_PROCESS_WINDOW_S = 5.0   # s of the round trip timed through the bench process

@@ -32,7 +32,7 @@ def rms(x, axis=0):
     return np.sqrt(np.mean(np.asarray(x, dtype=float) ** 2, axis=axis))
 
 
-def sim_loop_stats(rows, dt_s):
+def sim_loop_stats(rows, dt_s, lost=0):
     """Timing figures from the sim's own /valve_state: a sample's command came before the next, or not.
 
     ``rows``: (stamp s, round trip s, demand age s) per sample, round trip NaN when the command
@@ -40,18 +40,21 @@ def sim_loop_stats(rows, dt_s):
     timer's schedule over the window, ``skipped`` the ones never taken, ``missed`` = skipped +
     samples whose command came after the next sample (``unanswered``), as % of expected;
     ``round_trip_ms`` over the answered ones (publication of a sample to the arrival of its
-    command, at the sim); ``period_ms`` between consecutive stamps.
+    command, at the sim); ``period_ms`` between consecutive stamps. ``lost``: messages the
+    observer was told it lost in transport (samples the sim took, so not skipped;
+    ``lost_at_observer``, and their commands are not judged).
     """
     a = np.array(rows, dtype=float).reshape(-1, 3)
     if len(a) < 5:
         return {'samples': int(len(a))}
     stamps = a[:, 0]
     expected = int(round((stamps[-1] - stamps[0]) / dt_s)) + 1
-    skipped = max(expected - len(a), 0)
+    skipped = max(expected - len(a) - int(lost), 0)
     answered = np.isfinite(a[1:, 1])
     unanswered = int(np.sum(~answered))
     rt = a[1:, 1][answered]
     return {'samples': int(len(a)), 'expected': expected, 'skipped': skipped, 'unanswered': unanswered,
+            'lost_at_observer': int(lost),
             'missed_pct': 100.0 * (skipped + unanswered) / max(expected, 1),
             'round_trip_ms': percentiles(rt, 1e3), 'period_ms': percentiles(np.diff(stamps), 1e3),
             'demand_age_ms': percentiles(a[1:, 2][answered], 1e3),

@@ -47,7 +47,9 @@ def _timing_rows(exp, tag, s, rate, floors):
     exp.rows.append(Row(f'{tag}: sim loop period p50 / p99 / max (ms)',
                         f'{fmt(per["p50"])} / {fmt(per["p99"])} / {fmt(per["max"])}', f'{1e3 / rate:g}'))
     exp.rows.append(Row(f'{tag}: missed samples, at the sim (skipped + command after the next sample) (%)',
-                        f'{fmt(sim["missed_pct"])} ({sim["skipped"]} + {sim["unanswered"]} of {sim["expected"]})',
+                        f'{fmt(sim["missed_pct"])} ({sim["skipped"]} + {sim["unanswered"]} of {sim["expected"]}'
+                        + (f'; {sim["lost_at_observer"]} lost by the bench process, not judged'
+                           if sim.get('lost_at_observer') else '') + ')',
                         '0', Check(f'missed samples, {tag}', sim['skipped'] + sim['unanswered'], '<=', 0, '',
                                    timing=True) if floors else None))
     exp.rows.append(Row(f'{tag}: round trip at the sim, sample → command p50 / p99 / max (ms)',

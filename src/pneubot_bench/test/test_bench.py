@@ -83,6 +83,19 @@ def test_impedance_loop_renders_a_spring_under_a_constant_push(bench):
     assert abs(moved[0]) < 0.005
 
 
+def test_sim_loop_stats_does_not_count_what_the_observer_lost_as_skipped():
+    from pneubot_bench.signals import sim_loop_stats
+    rows = [(k * 0.004, 0.002, 0.004) for k in range(1000)]
+    del rows[300:310]                        # ten valve_states this process never got
+    del rows[700]                            # and one sample the sim did not take
+    rows[500] = (rows[500][0], math.nan, math.nan)      # the command of sample 499 came late
+    told = sim_loop_stats(rows, 0.004, lost=10)
+    assert (told['expected'], told['skipped'], told['unanswered'], told['lost_at_observer']) == (1000, 1, 1, 10)
+    assert told['missed_pct'] == pytest.approx(0.2)
+    blind = sim_loop_stats(rows, 0.004)      # without the lost count the losses read as skips
+    assert blind['skipped'] == 11
+
+
 def test_loop_stats_counts_skipped_unanswered_and_late_samples_and_ignores_jitter():
     from pneubot_bench.signals import loop_stats
     dt_ns = 10_000_000
