@@ -16,6 +16,7 @@ update uses the pose of its own sample whichever message the executor takes firs
 force limit sees it; ``force_task`` is the conditioned (tared) task-plane force the filter and tau_ex use.
 """
 import sys
+import time
 
 from geometry_msgs.msg import PointStamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
@@ -185,7 +186,8 @@ class AdmittanceNode(Node):
         # The wrench's own stamp, not this node's clock at the update: in lockstep the clock can lag
         # the samples (its /clock taken after several wrenches) and then jump, which looked like
         # a 33-70 ms sensor gap where there was none.
-        self.last_wrench_ros, self.last_wrench_wall = _stamp_ns(wrench.header.stamp), self.wall.now()
+        # time.monotonic_ns() is the steady clock of self.wall, without building an rclpy Time per sample.
+        self.last_wrench_ros, self.last_wrench_wall = _stamp_ns(wrench.header.stamp), time.monotonic_ns()
         if self.wrench_stale:
             self.get_logger().info('ft_sensor/wrench flowing again')
         self.wrench_stale = False
@@ -234,7 +236,7 @@ class AdmittanceNode(Node):
         if self.last_wrench_ros is None or self.wrench_stale:
             return
         ros_age_s = (self.get_clock().now().nanoseconds - self.last_wrench_ros) * 1e-9
-        wall_age_s = (self.wall.now() - self.last_wrench_wall).nanoseconds * 1e-9
+        wall_age_s = (time.monotonic_ns() - self.last_wrench_wall) * 1e-9
         if ros_age_s <= STALE_SAMPLES * self.dt and wall_age_s <= self.stale_wall_s:
             return
         self.wrench_stale = True

@@ -73,7 +73,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pneubot_admittance.conditioning import ForceConditioner, sensor_to_task
+from pneubot_admittance.conditioning import ForceConditioner
 from pneubot_admittance.errors import AdmittanceConfigError, AdmittanceInputError, ForceInputError
 from pneubot_admittance.impedance import AXES, DEFAULT_MAX_POLE_HZ, PARAMETER_SPECS, ImpedanceFilter
 from pneubot_admittance.mapping import TaskMapping
@@ -321,7 +321,10 @@ class AdmittanceRule:
         f_push = self.sensor_tare.remove(f_free)
         if model is not None:
             f_push = model.unmix @ f_push
-        f_raw = sensor_to_task(f_push, o_task.rotation.T @ o_ft.rotation)
+        # f_task = R_task_sensor f_sensor (conditioning.sensor_to_task), without its check of the
+        # rotation: a product of two of the model's own frames is one (the check was an eighth of
+        # this node's time per sample at 250 Hz), and f_push is finite (check_wrench, the tare).
+        f_raw = (o_task.rotation.T @ o_ft.rotation @ f_push)[:2]
         self.sensor_tare.record(f_free)
         force = self.conditioner.update(f_raw)
         offset = np.array(self.filter.update(force[0], force[1]))
