@@ -28,9 +28,12 @@ pneubot_servo:
       integral: false                   # with the paper's fast poles the integral design's R has a root
                                         # outside the unit circle (-1.47): it chatters on the sim; see README
       antiwindup: true
+      auxiliary_pole: 0.0               # none; with integral: true use 0.95, the integrator's slow pole that
+                                        # gives the design a delay margin of 3.5+ samples (docs/method.md)
       # ./pneubot identify --joint J --shipped (config/identify.yaml): two B coefficients (z^-2, z^-3).
+      # adaptive: self-tuning of the joint (RLS with forgetting and a redesign, selftune.py).
       # The paper's one-b form (joint3: a -1.7591 0.7589, b 0.0859) misses the hold's half sample, and
       # the paper's fast poles designed on it limit-cycle on the simulator; designed on these they do not.
-      joint1: {a: [-1.7917, 0.7914], b: [0.0118, 0.0277], delay: 2}
-      joint2: {a: [-1.8430, 0.8437], b: [0.0063, 0.0166], delay: 2}
-      joint3: {a: [-1.5298, 0.5296], b: [0.0447, 0.0722], delay: 2}
+      joint1: {a: [-1.7917, 0.7914], b: [0.0118, 0.0277], delay: 2, adaptive: false}
+      joint2: {a: [-1.8430, 0.8437], b: [0.0063, 0.0166], delay: 2, adaptive: false}
+      joint3: {a: [-1.5298, 0.5296], b: [0.0447, 0.0722], delay: 2, adaptive: false}

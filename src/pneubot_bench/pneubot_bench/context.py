@@ -101,7 +101,9 @@ class Bench:
         cfg = ServoConfig(
             dt_s=1.0 / float(p['rate_hz']), controller=p['controller'],
             pid={j: PidGains(**p['pid'][j]) for j in joints},
-            rst={j: RstSpec(tuple(pp[j]['a']), tuple(pp[j]['b']), int(pp[j]['delay'])) for j in joints},
+            rst={j: RstSpec(tuple(pp[j]['a']), tuple(pp[j]['b']), int(pp[j]['delay']),
+                            bool(pp[j].get('adaptive', False))) for j in joints},
+            auxiliary_poles=(float(pp['auxiliary_pole']),) if float(pp.get('auxiliary_pole', 0.0)) > 0 else (),
             model_dt_s=float(pp['sample_time']), pole_re=float(pp['pole_re']), pole_im=float(pp['pole_im']),
             integral=bool(pp['integral']), antiwindup=bool(pp['antiwindup']),
             demand_filter_hz=float(p['demand_filter_hz']), demand_filter_order=int(p['demand_filter_order']),

@@ -10,23 +10,32 @@ import numpy as np
 from pneubot_bench.context import pyplot, save_figure
 from pneubot_bench.loops import ImpedanceLoop, TrackingLoop, extend_retract
 from pneubot_bench.mismatch_grid import (ARM_NOMINAL_KG, DIVERGED_MM, PERSISTENT_SATURATION_S, SATURATED_SHARE,
-                                         closed_loop_radius, mismatch_grid, run_supervised, tracking_figures)
+                                         mismatch_grid, run_supervised, tracking_figures)
 from pneubot_bench.paper_experiments import IMPEDANCE_TESTS, PUSH_HZ, T_TARE_S, TASK_CONTROLLERS
 from pneubot_bench.results import Check, Experiment, Row, fmt
 from pneubot_bench.signals import rms
 
-__all__ = ['MISMATCH_CONTROLLERS', 'INTEGRAL', 'WORST_FLOOR_MM', 'T0_S', 'tracking_run', 'impedance_run',
-           'exp_mismatch']
+__all__ = ['MISMATCH_CONTROLLERS', 'INTEGRAL', 'ADAPTIVE', 'AUXILIARY_POLE', 'WORST_FLOOR_MM',
+           'ADAPTIVE_RATIO', 'T0_S', 'servo_config', 'tracking_run', 'impedance_run', 'exp_mismatch']
 
-INTEGRAL = 'pole placement 0.5±0.1i, integral, anti-windup'
+#: The integral design's auxiliary observer pole (rst.py): the integrator's closed-loop pole, slow
+#: enough that the loop stands two more samples of delay (docs/method.md).
+AUXILIARY_POLE = 0.95
+INTEGRAL = f'pole placement 0.5±0.1i, integral (auxiliary pole {AUXILIARY_POLE:g}), anti-windup'
+ADAPTIVE = 'self-tuning pole placement 0.5±0.1i, integral'
+_INTEGRAL_CFG = dict(controller='pole_placement', pole_re=0.5, pole_im=0.1, integral=True, antiwindup=True,
+                     auxiliary_poles=(AUXILIARY_POLE,))
 #: PID and the paper's pole placement as experiment 4 runs them; the integral design at the shipped
-#: poles of config/servo.yaml (0.5 ± 0.1i) with integral action and anti-windup on.
+#: poles of config/servo.yaml (0.5 ± 0.1i) with integral action, anti-windup and the auxiliary pole;
+#: the same design self-tuning on every joint (``adaptive``, selftune.py's defaults).
 MISMATCH_CONTROLLERS = {
     'PID': TASK_CONTROLLERS['PID'],
     'pole placement 0.3±0.05i': TASK_CONTROLLERS['pole placement 0.3±0.05i'],
-    INTEGRAL: dict(controller='pole_placement', pole_re=0.5, pole_im=0.1, integral=True, antiwindup=True),
+    INTEGRAL: _INTEGRAL_CFG,
+    ADAPTIVE: dict(_INTEGRAL_CFG, adaptive=True),
 }
 WORST_FLOOR_MM = 10.0       # the floor on the worst tracking error anywhere on the grid
+ADAPTIVE_RATIO = 1.5        # self-tuning: worst on the grid within this times its matched figure
 T0_S = 0.5                  # s, the trajectory starts here (as in experiment 4)
 IMPEDANCE_TEST = 1          # the held impedance test of each plant: K 50 N/m, C 50 N.s/m, ±8 N
 AMPLITUDE_M, MOVE_S, DWELL_S = 0.20, 4.0, 1.0   # extend_retract's moves (loops.py)
@@ -43,13 +52,29 @@ def _moves(bench, reps):
     return out
 
 
+def servo_config(bench, controller):
+    """ServoConfig of one of MISMATCH_CONTROLLERS (``adaptive``: every joint's RstSpec self-tunes)."""
+    from dataclasses import replace
+    over = dict(MISMATCH_CONTROLLERS[controller])
+    adaptive = over.pop('adaptive', False)
+    cfg = bench.servo_config(**over)
+    if adaptive:
+        cfg = replace(cfg, rst={j: replace(spec, adaptive=True) for j, spec in cfg.rst.items()})
+    return cfg
+
+
 def tracking_run(bench, combination, controller, reps):
     """The extend-and-retract trajectory on ``combination``'s plant, supervised: tracking_figures' dict."""
-    cfg = bench.servo_config(**MISMATCH_CONTROLLERS[controller])
+    cfg = servo_config(bench, controller)
     traj, ref_fn = extend_retract(bench, reps, T0_S)
     loop = TrackingLoop(bench.model, cfg, ref_fn)
     out = run_supervised(bench.model, bench.plant(combination.overrides()), loop, T0_S + traj.duration_s)
-    return tracking_figures(out, np.array(loop.log_ref), T0_S, cfg.u_limit_v, _moves(bench, reps))
+    figures = tracking_figures(out, np.array(loop.log_ref), T0_S, cfg.u_limit_v, _moves(bench, reps))
+    tuners = [c for c in loop.servo._controllers if hasattr(c, 'redesigns')]
+    if tuners:          # self-tuning: designs swapped in, and the redesigns refused by the safeguards
+        figures['redesigns'] = int(sum(c.redesigns for c in tuners))
+        figures['refusals'] = int(sum(sum(c.refusals.values()) for c in tuners))
+    return figures
 
 
 def impedance_run(bench, combination, controller):
@@ -60,7 +85,7 @@ def impedance_run(bench, combination, controller):
     """
     from pneubot_sim.patient import Patient, PatientConfig
     k, c, amp = IMPEDANCE_TESTS[IMPEDANCE_TEST]
-    cfg = bench.servo_config(**MISMATCH_CONTROLLERS[controller])
+    cfg = servo_config(bench, controller)
     plant = bench.plant({**combination.overrides(), 'crosstalk_enabled': False})
     hold = np.asarray(bench.model.home_xy, dtype=float)
     loop = ImpedanceLoop(bench.model, cfg, k, c, plant.dt_control, lambda t: hold, T_TARE_S, bench.mapping)
@@ -77,18 +102,27 @@ def impedance_run(bench, combination, controller):
 
 
 def _integral_radius(bench):
-    """Per joint: the integral design's linear closed-loop radius, nominal, +1 sample, valve x0.8 / x1.2."""
-    from pneubot_control.rst import design_rst
-    cfg = bench.servo_config(**MISMATCH_CONTROLLERS[INTEGRAL])
+    """Per joint and design (auxiliary pole or none): the integral design's linear closed-loop radius
+    (all roots and the oscillating ones) nominal, +1 and +2 samples, valve x0.8 / x1.2 with +1, and its
+    modulus and delay margins (rst.stability_margins)."""
+    from pneubot_control.rst import closed_loop_radius, design_rst, stability_margins
+    cfg = servo_config(bench, INTEGRAL)
     out = {}
-    for j in bench.model.joint_names:
-        spec = cfg.rst[j]
-        design = design_rst(list(spec.a), list(spec.b), int(spec.delay),
-                            [complex(cfg.pole_re, cfg.pole_im), complex(cfg.pole_re, -cfg.pole_im)], cfg.dt_s,
-                            demand_filter_hz=cfg.demand_filter_hz, demand_filter_order=cfg.demand_filter_order,
-                            integral=True)
-        out[j] = {'nominal': closed_loop_radius(design), 'delay +1': closed_loop_radius(design, 1),
-                  'valve x0.8': closed_loop_radius(design, 0, 0.8), 'valve x1.2': closed_loop_radius(design, 0, 1.2)}
+    for label, aux in (('auxiliary pole', tuple(cfg.auxiliary_poles)), ('none', ())):
+        for j in bench.model.joint_names:
+            spec = cfg.rst[j]
+            design = design_rst(list(spec.a), list(spec.b), int(spec.delay),
+                                [complex(cfg.pole_re, cfg.pole_im), complex(cfg.pole_re, -cfg.pole_im)], cfg.dt_s,
+                                demand_filter_hz=cfg.demand_filter_hz, demand_filter_order=cfg.demand_filter_order,
+                                integral=True, auxiliary_poles=aux)
+            modulus, delay = stability_margins(design)
+            out[f'{j} | {label}'] = {
+                'nominal': closed_loop_radius(design), 'delay +1': closed_loop_radius(design, 1),
+                'delay +2': closed_loop_radius(design, 2),
+                'oscillating +1': closed_loop_radius(design, 1, oscillatory=True),
+                'valve x0.8 +1': closed_loop_radius(design, 1, 0.8),
+                'valve x1.2 +1': closed_loop_radius(design, 1, 1.2),
+                'modulus_margin': modulus, 'delay_margin_samples': delay}
     return out
 
 
@@ -130,6 +164,18 @@ def exp_mismatch(bench):
         flags = (f'{len(unstable)} / {len(stopped)} of {len(grid)}'
                  + (f': unstable {", ".join(labels[c] for c in unstable)}' if unstable else '')
                  + (f'; stopped {", ".join(labels[c] for c in stopped)}' if stopped else ''))
+        if name == ADAPTIVE:
+            matched = rs['matched']['worst_mm']
+            exp.rows.append(Row(f'{name}: plants with an unstable / stopped run', flags))
+            exp.rows.append(Row(f'{name}: redesigns swapped in / refused, all plants (tracking)',
+                                f'{sum(r.get("redesigns", 0) for r in rs.values())} / '
+                                f'{sum(r.get("refusals", 0) for r in rs.values())}',
+                                'none while the excitation safeguard holds the estimate'))
+            exp.rows.append(Row(f'{name}: worst tracking error on the grid / on the matched plant',
+                                fmt(worst / matched), f'{fmt(worst)} / {fmt(matched)} mm',
+                                Check('mismatch grid: self-tuning worst error over its matched-plant figure',
+                                      worst / matched, '<=', ADAPTIVE_RATIO, 'x')))
+            continue
         if name != INTEGRAL:
             exp.rows.append(Row(f'{name}: plants with an unstable / stopped run', flags))
             continue
@@ -142,10 +188,12 @@ def exp_mismatch(bench):
         exp.rows.append(Row(f'{name}: worst tracking error on the grid (mm)', fmt(worst), '',
                             Check('mismatch grid: worst tracking error, integral pole placement', worst, '<=',
                                   WORST_FLOOR_MM, 'mm')))
-    exp.rows.append(Row('integral design, linear closed-loop radius per joint: nominal / +1 sample delay',
-                        ', '.join(f'{j} {fmt(r["nominal"])} / {fmt(r["delay +1"])}' for j, r in radius.items()),
+    exp.rows.append(Row(f'integral design, auxiliary pole {AUXILIARY_POLE:g} / none: oscillating closed-loop '
+                        'radius with +1 sample delay, per joint',
+                        ', '.join(f'{j} {fmt(radius[f"{j} | auxiliary pole"]["oscillating +1"])} / '
+                                  f'{fmt(radius[f"{j} | none"]["oscillating +1"])}' for j in bench.model.joint_names),
                         '< 1 is stable'))
-    short = {'PID': 'PID', 'pole placement 0.3±0.05i': 'PP', INTEGRAL: 'PP+I'}
+    short = {'PID': 'PID', 'pole placement 0.3±0.05i': 'PP', INTEGRAL: 'PP+I', ADAPTIVE: 'PP+I ST'}
     head = ' | '.join(f'{short[n]} worst / overshoot (mm), fidelity' for n in MISMATCH_CONTROLLERS)
     lines = [f'| plant | factors | {head} | unstable or stopped |', '|---|---|' + '---|' * (len(short) + 1)]
     for comb in grid:
@@ -160,11 +208,15 @@ def exp_mismatch(bench):
                 flags.append(f'{short[name]}: {"; ".join(why)}')
         lines.append(f'| {comb.name} | {comb.label} | ' + ' | '.join(cells) + f' | {"; ".join(flags) or "-"} |')
     exp.details.append('\n'.join(lines))
-    exp.details.append('Linear closed-loop radius of the integral design (largest |root| of A R + g q^-d B S on '
-                       'the identified joint model; above 1 unstable before any saturation):\n\n'
-                       '| joint | nominal | +1 sample delay | valve x0.8 | valve x1.2 |\n|---|---|---|---|---|\n'
-                       + '\n'.join(f'| {j} | {fmt(r["nominal"])} | {fmt(r["delay +1"])} | {fmt(r["valve x0.8"])} '
-                                   f'| {fmt(r["valve x1.2"])} |' for j, r in radius.items()))
+    exp.details.append(
+        'Linear closed loop of the integral design (largest |root| of A R + g q^-(d+e) B S on the identified joint '
+        'model, above 1 unstable before any saturation; "oscillating": the complex roots only), and its modulus '
+        'and delay margins on the model (rst.stability_margins):\n\n'
+        '| joint, auxiliary pole | nominal | +1 sample | +1, oscillating | +2 samples | valve x0.8, +1 '
+        '| valve x1.2, +1 | modulus margin | delay margin (samples) |\n|---|---|---|---|---|---|---|---|---|\n'
+        + '\n'.join(f'| {k} | {fmt(r["nominal"])} | {fmt(r["delay +1"])} | {fmt(r["oscillating +1"])} | '
+                    f'{fmt(r["delay +2"])} | {fmt(r["valve x0.8 +1"])} | {fmt(r["valve x1.2 +1"])} | '
+                    f'{fmt(r["modulus_margin"])} | {fmt(r["delay_margin_samples"])} |' for k, r in radius.items()))
     exp.notes.append(
         f'Factors: m = every link body\'s mass and inertia (link, counterweight and parts fixed to it), a = the '
         f'patient\'s arm, a point mass of {ARM_NOMINAL_KG:g} kg at the handle that no controller models (every '
@@ -181,6 +233,13 @@ def exp_mismatch(bench):
         'the end-point passes a move\'s target in y in the second after the move. Unstable: an error over '
         f'{DIVERGED_MM:g} mm, or joint2/3 at the valve limit for {PERSISTENT_SATURATION_S:g} s without a break '
         f'or in more than {100 * SATURATED_SHARE:g} % of the samples.')
+    exp.notes.append(
+        f'The integral design carries one auxiliary observer pole at {AUXILIARY_POLE:g} (rst.design_rst): the '
+        'demand response is unchanged, the integrator\'s closed-loop pole is slow, and the loop stands two extra '
+        'samples of delay on the identified models (the radius table; without it one extra sample nearly undamps '
+        f'joint2 and every d1 plant diverged). Self-tuning: the same design with adaptive on every joint '
+        f'(selftune.py, its default safeguards), its floor: worst error on the grid within {ADAPTIVE_RATIO:g} times '
+        'its own matched-plant figure.')
     _figure(bench, exp, grid, results)
     return exp
 
@@ -198,9 +257,10 @@ def _figure(bench, exp, grid, results):
     for i, name in enumerate(MISMATCH_CONTROLLERS):
         worst = np.array([min(results[(c.name, name)]['worst_mm'], 1e3) for c in grid])
         bad = np.array([_flagged(results[(c.name, name)]) for c in grid])
-        line = ax.plot(x + (i - 1) * 0.2, worst, 'o', ms=5, label=name)[0]
+        shift = (i - 0.5 * (len(MISMATCH_CONTROLLERS) - 1)) * 0.18
+        line = ax.plot(x + shift, worst, 'o', ms=5, label=name)[0]
         if np.any(bad):
-            ax.plot(x[bad] + (i - 1) * 0.2, worst[bad], 'x', ms=10, color=line.get_color(), mew=2)
+            ax.plot(x[bad] + shift, worst[bad], 'x', ms=10, color=line.get_color(), mew=2)
     ax.axhline(WORST_FLOOR_MM, color='k', ls='--', lw=0.8, label=f'floor {WORST_FLOOR_MM:g} mm (integral)')
     ax.set_yscale('log')
     ax.yaxis.set_major_formatter(ScalarFormatter())

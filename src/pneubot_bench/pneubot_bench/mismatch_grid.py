@@ -21,7 +21,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 __all__ = ['ARM_NOMINAL_KG', 'LEVELS', 'DIVERGED_MM', 'PERSISTENT_SATURATION_S', 'SATURATED_SHARE',
-           'Combination', 'mismatch_grid', 'run_supervised', 'tracking_figures', 'closed_loop_radius']
+           'Combination', 'mismatch_grid', 'run_supervised', 'tracking_figures']
 
 #: kg, the patient's arm resting on the handle in every grid point but "matched": about the weight of
 #: a forearm and hand that the handle carries for a passive patient. No controller models it.
@@ -206,18 +206,3 @@ def tracking_figures(out, ref, t0_s, u_limit_v, moves):
             'longest_saturation_s': longest * dt, 'unstable': bool(reasons), 'why': '; '.join(reasons),
             'stopped': out['stop_s'] is not None, 'stop_reason': out['stop_reason'] or ''}
 
-
-def closed_loop_radius(design, extra_delay=0, gain=1.0):
-    """Largest |root| of the linear closed loop A R + gain q^-(d + extra) B S of an RST design.
-
-    The design's model (A, B, d) with ``extra_delay`` more samples of delay and B times ``gain``;
-    above 1 the loop is unstable even before the valves saturate.
-    """
-    a = np.concatenate(([1.0], design.a))
-    num = np.concatenate((np.zeros(design.delay + int(extra_delay)), gain * np.asarray(design.b, dtype=float)))
-    ar = np.convolve(a, design.R)
-    bs = np.convolve(num, design.S)
-    size = max(len(ar), len(bs))
-    char = np.pad(ar, (0, size - len(ar))) + np.pad(bs, (0, size - len(bs)))
-    # c0 + c1 q^-1 + ... + cn q^-n times z^n: the roots of c0 z^n + ... + cn (numpy's descending order).
-    return float(np.max(np.abs(np.roots(np.trim_zeros(char, 'b')))))

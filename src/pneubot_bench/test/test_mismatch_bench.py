@@ -5,7 +5,8 @@ import pytest
 
 from pneubot_bench.context import Bench
 from pneubot_bench.loops import TrackingLoop, extend_retract
-from pneubot_bench.mismatch_experiments import INTEGRAL, MISMATCH_CONTROLLERS, T0_S, _integral_radius, tracking_run
+from pneubot_bench.mismatch_experiments import (ADAPTIVE, INTEGRAL, MISMATCH_CONTROLLERS, T0_S, _integral_radius,
+                                                tracking_run)
 from pneubot_bench.mismatch_grid import LEVELS, Combination, mismatch_grid, run_supervised, tracking_figures
 from pneubot_sim.batch import run_scenario
 
@@ -53,7 +54,7 @@ def test_heavier_links_raise_the_pids_error_and_integral_action_removes_it(bench
     """Heavier links (no arm), the nominal model's gravity feed-forward short by the extra weight: the
     PID's RMS error rises with the scale (1, 1.2, 1.5; measured 2.73, 2.78, 3.03 mm) and its worst error
     at x1.5 by more than 1.5 mm (4.47 -> 6.43 mm; at x1.2 the start's sag stays below the move's peak
-    lag); the integral pole placement's worst error at x1.5 stays within 0.5 mm of matched (4.66, 4.69)."""
+    lag); the integral pole placement's worst error at x1.5 stays within 0.5 mm of matched (4.52, 4.59)."""
     runs = {(s, n): tracking_run(bench, Combination('heavy', links=s, arm_kg=0.0), n, 1)
             for s in (1.0, 1.2, 1.5) for n in ('PID', INTEGRAL) if n == 'PID' or s != 1.2}
     print({k: (round(r['worst_mm'], 3), round(r['rms_mm'], 3)) for k, r in runs.items()})
@@ -63,14 +64,34 @@ def test_heavier_links_raise_the_pids_error_and_integral_action_removes_it(bench
     assert abs(runs[(1.5, INTEGRAL)]['worst_mm'] - runs[(1.0, INTEGRAL)]['worst_mm']) < 0.5
 
 
-def test_one_extra_sample_of_delay_nearly_undamps_the_integral_design(bench):
-    """The integral design's linear closed loop (A R + q^-d B S on the identified model): largest
-    |root| 0.69 on every joint as designed (the poles 0.5 ± 0.1i and H), above 0.9 with one more
-    sample of delay: the margin experiment 11's delay plants run out of."""
+def test_the_auxiliary_pole_gives_the_integral_design_its_delay_margin(bench):
+    """The integral design's linear closed loop (A R + q^-d B S on the identified model): without the
+    auxiliary pole its largest |root| is 0.69 on every joint as designed (the poles 0.5 ± 0.1i and H)
+    and above 0.9 with one more sample of delay, the margin the delay plants ran out of; with it the
+    oscillating roots stay below 0.875 with one more sample and the delay margin is 3.4 samples or more."""
     radius = _integral_radius(bench)
-    for joint, r in radius.items():
-        assert r['nominal'] == pytest.approx(0.686, abs=0.005), joint
-        assert 0.9 < r['delay +1'] < 1.0, joint
+    for joint in bench.model.joint_names:
+        plain, aux = radius[f'{joint} | none'], radius[f'{joint} | auxiliary pole']
+        assert plain['nominal'] == pytest.approx(0.686, abs=0.005), joint
+        assert 0.9 < plain['delay +1'] < 1.0 and plain['delay +2'] > 1.0, joint
+        assert aux['oscillating +1'] < 0.875 and aux['delay +2'] < 0.953, joint
+        assert aux['delay_margin_samples'] >= 3.4 > 2.0 > plain['delay_margin_samples'], joint
+
+
+def test_the_integral_design_holds_one_extra_sample_of_delay_on_the_simulator(bench):
+    """The plant that diverged without the auxiliary pole (one extra sample of delay, the 1 kg arm):
+    the integral design tracks within 0.6 mm of its figure on the nominal plant (measured 5.01 and
+    5.04 mm), unsaturated; and the self-tuning one, on this smooth trajectory never excited enough
+    to update, is the fixed design: the same figure, no redesign."""
+    grid = {c.name: c for c in mismatch_grid()}
+    nominal = tracking_run(bench, grid['nominal'], INTEGRAL, 1)
+    delayed = tracking_run(bench, grid['delay +1'], INTEGRAL, 1)
+    adaptive = tracking_run(bench, grid['delay +1'], ADAPTIVE, 1)
+    print(f'integral: nominal {nominal["worst_mm"]:.3f} mm, delay +1 {delayed["worst_mm"]:.3f} mm; self-tuning '
+          f'{adaptive["worst_mm"]:.3f} mm, {adaptive["redesigns"]} redesigns')
+    assert not delayed['unstable'] and not delayed['stopped'] and delayed['saturated_pct'] == 0.0
+    assert delayed['worst_mm'] < nominal['worst_mm'] + 0.6 < 6.0
+    assert adaptive['worst_mm'] == pytest.approx(delayed['worst_mm'], abs=1e-9) and adaptive['redesigns'] == 0
 
 
 def _synthetic(u, err_mm, dt=0.01):

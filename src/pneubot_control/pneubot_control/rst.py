@@ -38,6 +38,15 @@ path, where :math:`1/H` is a low-pass (see docs/method.md, "The demand filter H"
 Integral action, for zero steady-state error under a constant load such as
 residual gravity, is the fixed factor :math:`(1 - q^{-1})` in R.
 
+Auxiliary poles (``auxiliary_poles``) are further observer poles,
+:math:`A_o = H \prod_i (1 - \alpha_i q^{-1})`: like H they leave the demand
+response alone (T carries them too) and shape only the loop's robustness.
+Real poles at 0.5-0.7 lower the controller's gain at high frequency, where
+an unmodelled delay turns the phase, and so raise the loop's delay margin
+(Landau and Zito, *Digital Control Systems*, Springer 2006, Sec. 3.5 and
+Ch. 8, the "auxiliary poles"; the numbers for pneubot's joints are in
+docs/method.md, "A plant that differs from its model").
+
 References
 ----------
 K. J. Astrom and B. Wittenmark, *Computer-Controlled Systems: Theory and
@@ -48,7 +57,7 @@ general controller R u = T r - S y).
 """
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -56,7 +65,7 @@ from pneubot_control.errors import (
     ControlConfigError, check_int_range, check_range)
 
 __all__ = ['RstDesign', 'RstOutput', 'RstController', 'design_rst',
-           'demand_filter_polynomial', 'solve_diophantine']
+           'demand_filter_polynomial', 'solve_diophantine', 'closed_loop_radius', 'stability_margins']
 
 _INTEGRATOR = np.array([1.0, -1.0])
 
@@ -195,12 +204,15 @@ class RstDesign:
     R, S, T : numpy.ndarray
         Controller polynomials (R includes the integrator when ``integral``).
     Am, Ao : numpy.ndarray
-        Desired closed-loop polynomial and observer polynomial (= H).
+        Desired closed-loop polynomial and observer polynomial (H times the
+        auxiliary poles' factors).
     t0 : float
         Reference gain, :math:`A_m(1)/B(1)`.
     integral : bool
     demand_filter_hz : float
     demand_filter_order : int
+    auxiliary_poles : numpy.ndarray
+        The auxiliary observer poles (z-plane, complex), empty if none.
     """
 
     a: np.ndarray
@@ -217,6 +229,7 @@ class RstDesign:
     integral: bool
     demand_filter_hz: float
     demand_filter_order: int
+    auxiliary_poles: np.ndarray = field(default_factory=lambda: np.zeros(0, complex))
 
     @property
     def A(self):
@@ -246,12 +259,26 @@ class RstDesign:
         return np.roots(char)
 
     def observer_poles(self):
-        """Return the roots of the observer polynomial :math:`A_o` (= H)."""
+        """Return the roots of the observer polynomial :math:`A_o` (H and the auxiliary poles)."""
         return np.roots(self.Ao) if len(self.Ao) > 1 else np.array([], complex)
 
 
+def _auxiliary_polynomial(auxiliary_poles):
+    aux = np.atleast_1d(np.asarray(auxiliary_poles, dtype=complex)).ravel()
+    if aux.size == 0:
+        return np.array([1.0]), aux
+    if not np.all(np.isfinite(aux)) or np.any(np.abs(aux) >= 1.0):
+        raise ControlConfigError(
+            f'auxiliary_poles = {aux.tolist()} (z-plane): allowed |p| < 1 (inside the unit circle)')
+    poly = np.poly(aux)
+    if np.max(np.abs(poly.imag)) > 1e-9:
+        raise ControlConfigError(
+            f'auxiliary_poles = {aux.tolist()} (z-plane): complex poles must come in conjugate pairs')
+    return poly.real.copy(), aux
+
+
 def design_rst(a, b, delay, poles, dt_s, demand_filter_hz=0.0,
-               demand_filter_order=1, integral=False):
+               demand_filter_order=1, integral=False, auxiliary_poles=()):
     r"""Design an RST pole-placement controller with demand filter H.
 
     Solves :math:`A R + q^{-d} B S = A_m A_o` (Sylvester matrix, numpy),
@@ -279,6 +306,10 @@ def design_rst(a, b, delay, poles, dt_s, demand_filter_hz=0.0,
         1 (the paper's H) or 2 (two poles at the same cut-off).
     integral : bool
         Add integral action.
+    auxiliary_poles : sequence of complex
+        Further observer poles (z-plane, inside the unit circle, complex ones
+        in conjugate pairs), multiplied into :math:`A_o` after H; the demand
+        response stays :math:`t_0 q^{-d} B / A_m`.
 
     Returns
     -------
@@ -304,6 +335,8 @@ def design_rst(a, b, delay, poles, dt_s, demand_filter_hz=0.0,
     dt_s = check_range('dt_s', dt_s, 's', 0.0, 1.0, low_inclusive=False)
     integral = bool(integral)
     ao = demand_filter_polynomial(demand_filter_hz, dt_s, demand_filter_order)
+    aux_poly, aux = _auxiliary_polynomial(auxiliary_poles)
+    ao = np.convolve(ao, aux_poly)
 
     pole_arr = np.atleast_1d(np.asarray(poles, dtype=complex))
     if pole_arr.ndim != 1 or pole_arr.size == 0:
@@ -338,7 +371,65 @@ def design_rst(a, b, delay, poles, dt_s, demand_filter_hz=0.0,
         a=a, b=b, delay=delay, dt_s=dt_s, poles=pole_arr, R=r, S=s,
         T=t0 * ao, Am=am, Ao=ao, t0=t0, integral=integral,
         demand_filter_hz=float(demand_filter_hz),
-        demand_filter_order=int(demand_filter_order))
+        demand_filter_order=int(demand_filter_order), auxiliary_poles=aux)
+
+
+def _char_with(design, extra_delay, gain):
+    num = np.concatenate((np.zeros(design.delay + int(extra_delay)), float(gain) * design.b))
+    return _poly_add(np.convolve(design.A, design.R), np.convolve(num, design.S))
+
+
+def closed_loop_radius(design, extra_delay=0, gain=1.0, oscillatory=False):
+    r"""Largest |root| of :math:`A R + g\,q^{-(d + e)} B S`: the design on its model, mis-delayed.
+
+    Parameters
+    ----------
+    design : RstDesign
+    extra_delay : int
+        e, samples of delay the plant has beyond the model's d.
+    gain : float
+        g, the plant's gain over the model's.
+    oscillatory : bool
+        Only the complex roots (the loop's oscillating modes; 0 if none).
+
+    Returns
+    -------
+    float
+        Above 1 the linear loop is unstable.
+    """
+    roots = np.roots(np.trim_zeros(_char_with(design, extra_delay, gain), 'b'))
+    if oscillatory:
+        roots = roots[np.abs(roots.imag) > 1e-9]
+    return float(np.max(np.abs(roots), initial=0.0))
+
+
+def stability_margins(design, n_freq=8192):
+    r"""Modulus margin and delay margin of the loop :math:`L = q^{-d} B S / (A R)` on its model.
+
+    Modulus margin :math:`\Delta M = \min_\omega |1 + L(e^{j\omega})|` (the
+    distance of the Nyquist curve from -1; 0.5 or more is the usual
+    requirement, Landau and Zito 2006, Sec. 2.6); delay margin: the smallest,
+    over the gain crossovers :math:`|L| = 1`, of the phase margin over the
+    crossover frequency, in samples: the extra delay the loop stands.
+
+    Returns
+    -------
+    (float, float)
+        :math:`\Delta M` (dimensionless) and the delay margin (samples; inf
+        without a crossover).
+    """
+    w = np.linspace(1e-4, np.pi, int(n_freq))
+    z1 = np.exp(-1j * w)
+
+    def ev(p):
+        return np.polyval(np.asarray(p, dtype=float)[::-1], z1)
+
+    loop = ev(design.Bd) * ev(design.S) / (ev(design.A) * ev(design.R))
+    modulus = float(np.min(np.abs(1.0 + loop)))
+    mag = np.abs(loop)
+    cross = np.nonzero(np.diff(np.sign(mag - 1.0)))[0]
+    margins = [np.mod(np.angle(loop[i]) + np.pi, 2.0 * np.pi) / w[i] for i in cross]
+    return modulus, float(min(margins, default=math.inf))
 
 
 @dataclass(frozen=True)

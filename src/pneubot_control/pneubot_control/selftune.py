@@ -14,7 +14,7 @@ with an optional constant :math:`c` (``offset``): a load the feed-forward
 does not balance (a gravity residue) enters as a constant, the "external
 force balancing term" of Richardson et al. (2001), estimated so that it does
 not bias A and B.  The design is :func:`~pneubot_control.rst.design_rst`'s,
-with the poles and demand filter of the initial design.
+with the poles, demand filter and auxiliary poles of the initial design.
 
 Estimator (Astrom & Wittenmark, *Adaptive Control*, 2nd ed., 1995, Sec. 2.2,
 recursive least squares with exponential forgetting :math:`\lambda`):
@@ -386,7 +386,8 @@ class AdaptiveRst:
         d = self.design
         return design_rst(model.a, model.b, model.delay, d.poles, d.dt_s,
                           demand_filter_hz=d.demand_filter_hz,
-                          demand_filter_order=d.demand_filter_order, integral=d.integral)
+                          demand_filter_order=d.demand_filter_order, integral=d.integral,
+                          auxiliary_poles=d.auxiliary_poles)
 
     def try_redesign(self):
         """Check the current estimate and design from it; returns the reason if refused, else None.

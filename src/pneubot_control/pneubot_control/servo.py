@@ -76,6 +76,9 @@ class ServoConfig:
     pole_re: float = 0.3
     pole_im: float = 0.05
     integral: bool = False
+    # Auxiliary observer poles of the RST design (z-plane, real in [0, 1)): robustness to an
+    # unmodelled delay, the demand response unchanged (rst.py, docs/method.md).
+    auxiliary_poles: tuple = ()
     demand_filter_hz: float = 6.0
     demand_filter_order: int = 1
     antiwindup: bool = True
@@ -103,6 +106,10 @@ class ServoConfig:
         if not (0.0 <= self.pole_re ** 2 + self.pole_im ** 2 < 1.0):
             raise ControlConfigError(
                 f'poles {self.pole_re} ± {self.pole_im}j: must lie inside the unit circle')
+        aux = tuple(self.auxiliary_poles)
+        if not all(isinstance(p, (int, float)) and math.isfinite(p) and 0.0 <= p < 1.0 for p in aux):
+            raise ControlConfigError(
+                f'auxiliary_poles = {list(aux)!r} (z-plane): allowed real poles in [0, 1), or none')
         if not (0.0 <= self.demand_filter_hz < 0.5 / self.dt_s):
             raise ControlConfigError(
                 f'demand_filter_hz = {self.demand_filter_hz} Hz: allowed [0, {0.5 / self.dt_s:g}) (0 disables)')
@@ -180,7 +187,8 @@ class Servo:
                 design = design_rst(list(spec.a), list(spec.b), int(spec.delay),
                                     [complex(cfg.pole_re, cfg.pole_im), complex(cfg.pole_re, -cfg.pole_im)],
                                     cfg.dt_s, demand_filter_hz=cfg.demand_filter_hz,
-                                    demand_filter_order=cfg.demand_filter_order, integral=cfg.integral)
+                                    demand_filter_order=cfg.demand_filter_order, integral=cfg.integral,
+                                    auxiliary_poles=tuple(cfg.auxiliary_poles))
                 kind = AdaptiveRst if spec.adaptive else RstController
                 extra = (cfg.selftune,) if spec.adaptive else ()
                 out.append(kind(design, *extra, -cfg.u_limit_v, cfg.u_limit_v, antiwindup=cfg.antiwindup))

@@ -66,10 +66,14 @@ class ServoNode(Node):
             p(f'pole_placement.{j}.b', list(r.b), _desc(f'b0, b1, ... of B(z^-1) of {j} (rad/V)'))
             p(f'pole_placement.{j}.delay', int(r.delay),
               _desc(f'samples, delay of the model of {j}', 1, 20, integer=True))
+            p(f'pole_placement.{j}.adaptive', bool(r.adaptive),
+              _desc(f'self-tuning of {j}: RLS identifies it online, the design is redone (selftune.py)'))
         p('pole_placement.sample_time', d.model_dt_s, _desc('s, sample time the models were identified at', 1e-4, 1.0))
         p('pole_placement.pole_re', d.pole_re, _desc('real part of the closed-loop pole pair (z-plane)', -0.999, 0.999))
         p('pole_placement.pole_im', d.pole_im, _desc('imaginary part of the closed-loop pole pair', 0.0, 0.999))
         p('pole_placement.integral', d.integral, _desc('integral action (steady-state error under gravity)'))
+        p('pole_placement.auxiliary_pole', 0.0,
+          _desc('auxiliary observer pole (z-plane, 0: none), delay margin (docs/method.md)', 0.0, 0.999))
         p('pole_placement.antiwindup', d.antiwindup,
           _desc('anti-windup form of RST (state driven by the saturated output)'))
         p('demand_filter_hz', d.demand_filter_hz, _desc('Hz, cut-off of the demand filter H (0 disables)', 0.0, 49.0))
@@ -118,11 +122,13 @@ class ServoNode(Node):
                for j in JOINT_NAMES}
         rst = {j: RstSpec(tuple(float(x) for x in v[f'pole_placement.{j}.a']),
                           tuple(float(x) for x in v[f'pole_placement.{j}.b']),
-                          int(v[f'pole_placement.{j}.delay'])) for j in JOINT_NAMES}
+                          int(v[f'pole_placement.{j}.delay']), bool(v[f'pole_placement.{j}.adaptive']))
+               for j in JOINT_NAMES}
+        aux = float(v['pole_placement.auxiliary_pole'])
         return ServoConfig(dt_s=self.dt, controller=str(v['controller']), pid=pid, rst=rst,
                            model_dt_s=float(v['pole_placement.sample_time']),
                            pole_re=float(v['pole_placement.pole_re']), pole_im=float(v['pole_placement.pole_im']),
-                           integral=bool(v['pole_placement.integral']),
+                           integral=bool(v['pole_placement.integral']), auxiliary_poles=(aux,) if aux > 0 else (),
                            antiwindup=bool(v['pole_placement.antiwindup']),
                            demand_filter_hz=float(v['demand_filter_hz']),
                            demand_filter_order=int(v['demand_filter_order']),

@@ -5,7 +5,8 @@ import pytest
 from scipy import signal
 
 from pneubot_control.errors import ControlConfigError
-from pneubot_control.rst import RstController, demand_filter_polynomial, design_rst
+from pneubot_control.rst import (RstController, closed_loop_radius, demand_filter_polynomial, design_rst,
+                                 stability_margins)
 from pneubot_control.step_metrics import overshoot_pct, rise_time
 
 PAPER_POLES = [0.3 + 0.05j, 0.3 - 0.05j]
@@ -233,3 +234,69 @@ def test_common_factor_is_refused():
     # A = (1 - 0.5 q^-1)(1 - q^-1), B = 1 - 0.5 q^-1 share (1 - 0.5 q^-1)
     with pytest.raises(ControlConfigError, match='common factor'):
         design_rst([-1.5, 0.5], [1.0, -0.5], 1, [0.2, 0.3], 0.01)
+
+
+# ---------------------------------------------------------------- auxiliary pole: a delay margin
+
+# The shipped joint models (config/servo.yaml), the integral design at the shipped poles and H.
+SHIPPED = {'joint1': ((-1.7917, 0.7914), (0.0118, 0.0277)), 'joint2': ((-1.8430, 0.8437), (0.0063, 0.0166)),
+           'joint3': ((-1.5298, 0.5296), (0.0447, 0.0722))}
+SHIPPED_POLES = [0.5 + 0.1j, 0.5 - 0.1j]
+
+
+def _shipped_integral(joint, aux=()):
+    a, b = SHIPPED[joint]
+    return design_rst(a, b, 2, SHIPPED_POLES, 0.01, demand_filter_hz=6.0, demand_filter_order=2,
+                      integral=True, auxiliary_poles=aux)
+
+
+@pytest.mark.parametrize('joint', sorted(SHIPPED))
+def test_auxiliary_pole_keeps_the_integral_design_stable_with_one_more_sample_of_delay(joint):
+    """Designed on the nominal model (d = 2), run on it with one and two more samples of delay.
+
+    Without the auxiliary pole one more sample leaves an oscillating root at 0.91-0.98 (joint2
+    0.978: nearly undamped; on the simulator it limit-cycles at the valve limits) and two put it
+    outside the unit circle. With the integrator's pole at 0.95 the oscillating roots stay at or
+    below 0.87 with one more sample and 0.95 with two; the largest root is the slow real 0.95
+    itself. Modulus margin >= 0.55 (Landau's 0.5), delay margin >= 3.4 samples (1.2-1.9 without).
+    """
+    plain, robust = _shipped_integral(joint), _shipped_integral(joint, (0.95,))
+    assert closed_loop_radius(plain) == pytest.approx(0.686, abs=0.002)       # H's double pole
+    assert 0.9 < closed_loop_radius(plain, 1) < 0.98
+    assert closed_loop_radius(plain, 2) > 1.0
+    assert closed_loop_radius(robust, 1, oscillatory=True) < 0.875
+    assert closed_loop_radius(robust, 1) < 0.952
+    assert closed_loop_radius(robust, 2) < 0.953 and closed_loop_radius(robust, 2, oscillatory=True) < 0.95
+    for gain in (0.8, 1.2):                                       # and a valve gain off by 20 %
+        assert closed_loop_radius(robust, 1, gain) < 0.96
+    modulus, delay = stability_margins(robust)
+    modulus0, delay0 = stability_margins(plain)
+    assert modulus >= 0.55 and delay >= 3.4
+    assert delay0 < 2.0 and modulus0 < modulus - 0.1
+
+
+def test_auxiliary_pole_leaves_the_demand_response_alone(paper_plant, loop):
+    """Noise-free step: y with the auxiliary poles equals y without (t0 q^-d B / A_m); the characteristic
+    polynomial is A_m H (1 - 0.95 q^-1)(1 - 0.6 q^-1) and T carries the same factors."""
+    t = np.arange(300) * paper_plant.dt_s
+    r = np.where(t >= 0.1, 0.2, 0.0)
+    plain = _design(paper_plant, hz=6.0, integral=True)
+    aux = design_rst(paper_plant.a, paper_plant.b, paper_plant.delay, PAPER_POLES, paper_plant.dt_s,
+                     demand_filter_hz=6.0, integral=True, auxiliary_poles=[0.95, 0.6])
+    np.testing.assert_allclose(aux.Ao, np.convolve(plain.Ao, np.poly([0.95, 0.6])), atol=1e-15)
+    np.testing.assert_allclose(aux.T, aux.t0 * aux.Ao, atol=1e-15)
+    acl = np.convolve(aux.Am, aux.Ao)
+    char = aux.characteristic_polynomial()
+    assert np.max(np.abs(char[:len(acl)] - acl)) < 1e-12
+    y0, _, _ = _run(plain, loop, r)
+    y1, _, _ = _run(aux, loop, r)
+    assert np.max(np.abs(y1 - y0)) < 1e-9
+
+
+@pytest.mark.parametrize('aux, pattern', [
+    ([1.0], r'auxiliary_poles = \[\(1\+0j\)\] \(z-plane\): allowed \|p\| < 1'),
+    ([0.5 + 0.1j], r'auxiliary_poles = .*conjugate pairs'),
+])
+def test_auxiliary_pole_validation(aux, pattern):
+    with pytest.raises(ControlConfigError, match=pattern):
+        design_rst([-1.76, 0.76], [0.0845], 2, PAPER_POLES, 0.01, auxiliary_poles=aux)
