@@ -14,21 +14,38 @@ class TrackingLoop:
 
     ``controller(t, sample)`` for :func:`pneubot_sim.batch.run_scenario`; ``reference(t)``
     gives the task-frame end-point (m). Logs the reference of every sample.
+
+    With the servo's ``dynamics_feedforward`` on, the joint velocity and acceleration of the
+    reference (central differences of the inverse kinematics, step ``DIFF_STEP_S``) feed its
+    inverse dynamics. (Taking them 10-30 ms ahead, for the valves' delay and lag, changed the
+    worst error of experiment 4's trajectory by under 0.03 mm: the trajectory is slow.)
     """
+
+    DIFF_STEP_S = 0.005
 
     def __init__(self, model, servo_config, reference):
         from pneubot_control.servo import Servo
         self.model = model
         self.reference = reference
         self.servo = Servo(servo_config, model)
+        self.motion = bool(servo_config.dynamics_feedforward)
         q0 = model.ik(reference(0.0))
         self.servo.reset(q0, self.servo.holding_feedback(q0))
         self.log_ref = []
 
+    def joint_motion(self, t_s):
+        """Joint velocity (rad/s) and acceleration (rad/s^2) of the reference at ``t_s``."""
+        h = self.DIFF_STEP_S
+        q_m, q_0, q_p = (self.model.ik(np.asarray(self.reference(t), dtype=float)) for t in (t_s - h, t_s, t_s + h))
+        return (q_p - q_m) / (2.0 * h), (q_p - 2.0 * q_0 + q_m) / (h * h)
+
     def __call__(self, t_s, sample):
         ref = np.asarray(self.reference(t_s), dtype=float)
         self.log_ref.append(ref)
-        return self.servo.update(sample.q_meas, self.model.ik(ref)).output
+        if not self.motion:
+            return self.servo.update(sample.q_meas, self.model.ik(ref)).output
+        qd, qdd = self.joint_motion(t_s)
+        return self.servo.update(sample.q_meas, self.model.ik(ref), None, qd, qdd).output
 
 
 class ImpedanceLoop:

@@ -301,6 +301,28 @@ TASK_CONTROLLERS = {
     'pole placement 0.2±0.05i, anti-windup': dict(controller='pole_placement', pole_re=FAST_POLES[0],
                                                    pole_im=FAST_POLES[1], antiwindup=True),
 }
+#: The same controllers, and the integral design of experiment 11, with the inverse-dynamics feed-forward
+#: of the trajectory's velocity and acceleration (feedforward.py; pole placement then as error feedback).
+FF = ' + inverse dynamics'
+MOTION_CONTROLLERS = {
+    **{name + FF: dict(over, dynamics_feedforward=True) for name, over in TASK_CONTROLLERS.items()},
+    'pole placement 0.5±0.1i, integral (auxiliary pole 0.95), anti-windup' + FF: dict(
+        controller='pole_placement', pole_re=0.5, pole_im=0.1, integral=True, antiwindup=True,
+        auxiliary_poles=(0.95,), dynamics_feedforward=True),
+}
+MOTION_FLOOR_MM = 2.0       # the floor on every feed-forward controller's worst error (issue: <= 2 mm)
+
+
+def model_damping(bench):
+    """Per joint, the damping (N·m·s/rad) of the identified model (config/servo.yaml; feedforward.damping_from_arx).
+
+    The joint's velocity term for the feed-forward, from the robot's own identification rather than the
+    simulator's true flow damping and friction.
+    """
+    from pneubot_control.feedforward import damping_from_arx
+    cfg = bench.servo_config()
+    return tuple(damping_from_arx(cfg.rst[j].a, cfg.rst[j].b, cfg.dt_s, bench.model.torque_per_volt(j))
+                 for j in bench.model.joint_names)
 
 
 def exp_task_space(bench):
@@ -313,7 +335,10 @@ def exp_task_space(bench):
     traj, ref_fn = extend_retract(bench, reps, t0)
     duration = t0 + traj.duration_s
     results, runs = {}, {}
-    for name, over in TASK_CONTROLLERS.items():
+    damping = model_damping(bench)
+    for name, over in {**TASK_CONTROLLERS, **MOTION_CONTROLLERS}.items():
+        if over.get('dynamics_feedforward'):
+            over = dict(over, dynamics_damping_nm_s_per_rad=damping)
         loop = TrackingLoop(bench.model, bench.servo_config(**over), ref_fn)
         out = run_scenario(bench.plant(), loop, duration)
         ref = np.array(loop.log_ref)
@@ -328,16 +353,21 @@ def exp_task_space(bench):
             'rtf': duration / out['wall_s'],
         }
         runs[name] = (out, ref)
-    best = min(results, key=lambda n: results[n]['worst_mm'])
-    exp.data = {'repetitions': reps, 'results': results, 'best': best}
+    best = min(TASK_CONTROLLERS, key=lambda n: results[n]['worst_mm'])
+    worst_ff = max(MOTION_CONTROLLERS, key=lambda n: results[n]['worst_mm'])
+    exp.data = {'repetitions': reps, 'results': results, 'best': best, 'model_damping_nm_s_per_rad': damping}
     for name, r in results.items():
         exp.rows.append(Row(f'{name}: worst / RMS error (mm), saturated (%)',
                             f'{fmt(r["worst_mm"])} / {fmt(r["rms_mm"])}, {fmt(r["saturated_pct"])}',
-                            'worst about 5 mm' if name.startswith('pole placement 0.3') else ''))
+                            f'worst about {PAPER["task_worst_mm"]:g} mm'))
     exp.rows.append(Row(f'best controller worst error (mm): {best}', fmt(results[best]['worst_mm']),
                         f'{PAPER["task_worst_mm"]:g}',
                         Check('worst task-space error, best controller', results[best]['worst_mm'], '<=', 5.0,
                               'mm')))
+    exp.rows.append(Row(f'with the inverse-dynamics feed-forward, the largest worst error (mm): {worst_ff}',
+                        fmt(results[worst_ff]['worst_mm']), f'{PAPER["task_worst_mm"]:g}',
+                        Check('worst task-space error, every controller with the inverse-dynamics feed-forward',
+                              results[worst_ff]['worst_mm'], '<=', MOTION_FLOOR_MM, 'mm')))
     exp.details.append('| controller | worst (mm) | RMS (mm) | worst x (mm) | worst y (mm) | saturated (%) |\n'
                        '|---|---|---|---|---|---|\n' + '\n'.join(
                            f'| {n} | {fmt(r["worst_mm"])} | {fmt(r["rms_mm"])} | {fmt(r["worst_x_mm"])} | '
@@ -345,7 +375,13 @@ def exp_task_space(bench):
     exp.notes.append(f'{reps} cycle(s) of the common trajectory from the home end-point (-0.10, 0.45) m, no '
                      'patient force; error = ground-truth end-point minus reference (Euclidean); saturated = '
                      'share of samples with joint2 or joint3 at the ±0.12 V valve limit. Integral action off '
-                     '(config/servo.yaml); the PID has its shipped small integral gain.')
+                     '(config/servo.yaml) but in the last row; the PID has its shipped small integral gain.')
+    exp.notes.append('"+ inverse dynamics": the servo adds the torque of the trajectory\'s joint velocity and '
+                     'acceleration (pinocchio RNEA of the robot model, plus a viscous damping per joint, '
+                     f'{", ".join(f"{d:.1f}" for d in damping)} N·m·s/rad, from the identified joint models of '
+                     'config/servo.yaml: feedforward.damping_from_arx), through the torque per volt and the '
+                     'linearising element, to its gravity feed-forward; pole placement then runs as error '
+                     'feedback, T = S (rst.py), so that the feedback does not push the demand a second time.')
     plt = pyplot()
     fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
     out_b, ref_b = runs[best]
@@ -353,10 +389,11 @@ def exp_task_space(bench):
     for i, axis in enumerate(('x (vertical)', 'y (reach)')):
         axes[i].plot(t, ref_b[:, i] * 1e3, 'k--', lw=1.0, label='reference')
         for name, (out, _) in runs.items():
-            axes[i].plot(out['t'], out['endpoint'][:, i] * 1e3, lw=0.8, label=name)
+            axes[i].plot(out['t'], out['endpoint'][:, i] * 1e3, ':' if FF in name else '-', lw=0.8, label=name)
         axes[i].set_ylabel(f'task {axis} (mm)')
     for name, (out, ref) in runs.items():
-        axes[2].plot(out['t'], np.linalg.norm(out['endpoint'] - ref, axis=1) * 1e3, lw=0.8, label=name)
+        axes[2].plot(out['t'], np.linalg.norm(out['endpoint'] - ref, axis=1) * 1e3, ':' if FF in name else '-',
+                     lw=0.8, label=name)
     axes[2].set_ylabel('|error| (mm)')
     axes[2].set_xlabel('time (s)')
     for ax in axes:

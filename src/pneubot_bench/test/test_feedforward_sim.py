@@ -78,3 +78,33 @@ def test_feedforward_cuts_the_tracking_error_on_a_matching_noise_free_plant(mode
     assert full[1] < 0.45 * fb[1]
     # The rigid-body part alone changes little: the inertia torques are small here.
     assert np.all(rb[1:] < 1.05 * fb[1:])
+
+
+def test_inverse_dynamics_leaves_little_tracking_error_on_the_noise_free_matched_robot(model, tmp_path):
+    """Experiment 4's trajectory (one extend-and-retract cycle) on the simulator without sensor noise, the
+    plant the robot model describes: with the inverse-dynamics feed-forward (the identified models' damping)
+    the integral pole placement (T = S) leaves a worst end-point error of 0.21 mm where it had 4.32 mm
+    without, and the PID 0.76 mm where it had 4.41: what is left is what the rigid-body model and a viscous
+    damping do not hold, the valves' lag and the pressure dynamics."""
+    from pneubot_bench.context import Bench
+    from pneubot_bench.loops import TrackingLoop, extend_retract
+    from pneubot_bench.paper_experiments import MOTION_CONTROLLERS, TASK_CONTROLLERS, model_damping
+    from pneubot_sim.batch import run_scenario
+    bench = Bench(quick=True, out=str(tmp_path), seed=0)
+    traj, ref_fn = extend_retract(bench, 1, 0.5)
+    quiet = {'pot_noise_rad': 0.0, 'pot_resolution_rad': 0.0, 'force_noise_n': 0.0}
+    integral = [n for n in MOTION_CONTROLLERS if 'integral' in n][0]
+    runs = {'PID': TASK_CONTROLLERS['PID'], 'PID ff': MOTION_CONTROLLERS['PID + inverse dynamics'],
+            'integral': {k: v for k, v in MOTION_CONTROLLERS[integral].items() if k != 'dynamics_feedforward'},
+            'integral ff': dict(MOTION_CONTROLLERS[integral], dynamics_damping_nm_s_per_rad=model_damping(bench))}
+    runs['PID ff'] = dict(runs['PID ff'], dynamics_damping_nm_s_per_rad=model_damping(bench))
+    worst = {}
+    for name, over in runs.items():
+        loop = TrackingLoop(model, bench.servo_config(**over), ref_fn)
+        out = run_scenario(bench.plant(quiet), loop, 0.5 + traj.duration_s)
+        err = np.linalg.norm(out['endpoint'] - np.array(loop.log_ref), axis=1)[out['t'] >= 0.5]
+        worst[name] = 1e3 * float(err.max())
+    print({k: round(v, 3) for k, v in worst.items()})
+    assert worst['integral'] > 4.0 and worst['PID'] > 4.0
+    assert worst['integral ff'] < 0.3 and worst['integral ff'] < worst['integral'] / 15
+    assert worst['PID ff'] < 1.0

@@ -35,6 +35,13 @@ is this observer polynomial, :math:`A_o = H = 1 - h q^{-1}`,
 option): it leaves the demand response alone and appears only in the noise
 path, where :math:`1/H` is a low-pass (see docs/method.md, "The demand filter H").
 
+With a model feed-forward :math:`u_{ff}` that already carries the demand
+(the servo's inverse dynamics, feedforward.py) the loop must not push a second
+time: :math:`y = q^{-d} B (T r + R u_{ff}) / (A R + q^{-d} B S)` equals r for
+the exact inverse :math:`u_{ff} = A r / (q^{-d} B)` only when :math:`T = S`.
+``error_feedback`` designs that form, :math:`R u = S (r - y)`: the feedback
+then acts on the tracking error alone.
+
 Integral action, for zero steady-state error under a constant load such as
 residual gravity, is the fixed factor :math:`(1 - q^{-1})` in R.
 
@@ -213,6 +220,8 @@ class RstDesign:
     demand_filter_order : int
     auxiliary_poles : numpy.ndarray
         The auxiliary observer poles (z-plane, complex), empty if none.
+    error_feedback : bool
+        T = S (the feedback acts on the error; see the module docstring).
     """
 
     a: np.ndarray
@@ -230,6 +239,7 @@ class RstDesign:
     demand_filter_hz: float
     demand_filter_order: int
     auxiliary_poles: np.ndarray = field(default_factory=lambda: np.zeros(0, complex))
+    error_feedback: bool = False
 
     @property
     def A(self):
@@ -278,7 +288,7 @@ def _auxiliary_polynomial(auxiliary_poles):
 
 
 def design_rst(a, b, delay, poles, dt_s, demand_filter_hz=0.0,
-               demand_filter_order=1, integral=False, auxiliary_poles=()):
+               demand_filter_order=1, integral=False, auxiliary_poles=(), error_feedback=False):
     r"""Design an RST pole-placement controller with demand filter H.
 
     Solves :math:`A R + q^{-d} B S = A_m A_o` (Sylvester matrix, numpy),
@@ -310,6 +320,9 @@ def design_rst(a, b, delay, poles, dt_s, demand_filter_hz=0.0,
         Further observer poles (z-plane, inside the unit circle, complex ones
         in conjugate pairs), multiplied into :math:`A_o` after H; the demand
         response stays :math:`t_0 q^{-d} B / A_m`.
+    error_feedback : bool
+        :math:`T = S` (feedback on the error, for use with a model feed-forward
+        of the demand) instead of :math:`T = t_0 A_o`.
 
     Returns
     -------
@@ -369,9 +382,10 @@ def design_rst(a, b, delay, poles, dt_s, demand_filter_hz=0.0,
     t0 = float(np.sum(am)) / b_sum
     return RstDesign(
         a=a, b=b, delay=delay, dt_s=dt_s, poles=pole_arr, R=r, S=s,
-        T=t0 * ao, Am=am, Ao=ao, t0=t0, integral=integral,
+        T=s.copy() if error_feedback else t0 * ao, Am=am, Ao=ao, t0=t0, integral=integral,
         demand_filter_hz=float(demand_filter_hz),
-        demand_filter_order=int(demand_filter_order), auxiliary_poles=aux)
+        demand_filter_order=int(demand_filter_order), auxiliary_poles=aux,
+        error_feedback=bool(error_feedback))
 
 
 def _char_with(design, extra_delay, gain):

@@ -387,7 +387,7 @@ class AdaptiveRst:
         return design_rst(model.a, model.b, model.delay, d.poles, d.dt_s,
                           demand_filter_hz=d.demand_filter_hz,
                           demand_filter_order=d.demand_filter_order, integral=d.integral,
-                          auxiliary_poles=d.auxiliary_poles)
+                          auxiliary_poles=d.auxiliary_poles, error_feedback=d.error_feedback)
 
     def try_redesign(self):
         """Check the current estimate and design from it; returns the reason if refused, else None.

@@ -89,6 +89,8 @@ class ServoConfig:
     velocity_filter_hz: float = DEFAULT_CUTOFF_HZ
     # Inverse-dynamics feed-forward of the desired motion (Servo.update's demand_velocity and
     # demand_acceleration); damping per joint in N·m·s/rad, None: the URDF's joint damping.
+    # With it on, pole placement runs as error feedback, T = S (rst.py): the feed-forward carries
+    # the demand, the feedback the error.
     dynamics_feedforward: bool = False
     dynamics_damping_nm_s_per_rad: tuple | None = None
     selftune: SelfTuneConfig = field(default_factory=SelfTuneConfig)
@@ -188,7 +190,8 @@ class Servo:
                                     [complex(cfg.pole_re, cfg.pole_im), complex(cfg.pole_re, -cfg.pole_im)],
                                     cfg.dt_s, demand_filter_hz=cfg.demand_filter_hz,
                                     demand_filter_order=cfg.demand_filter_order, integral=cfg.integral,
-                                    auxiliary_poles=tuple(cfg.auxiliary_poles))
+                                    auxiliary_poles=tuple(cfg.auxiliary_poles),
+                                    error_feedback=cfg.dynamics_feedforward)
                 kind = AdaptiveRst if spec.adaptive else RstController
                 extra = (cfg.selftune,) if spec.adaptive else ()
                 out.append(kind(design, *extra, -cfg.u_limit_v, cfg.u_limit_v, antiwindup=cfg.antiwindup))

@@ -300,3 +300,26 @@ def test_auxiliary_pole_leaves_the_demand_response_alone(paper_plant, loop):
 def test_auxiliary_pole_validation(aux, pattern):
     with pytest.raises(ControlConfigError, match=pattern):
         design_rst([-1.76, 0.76], [0.0845], 2, PAPER_POLES, 0.01, auxiliary_poles=aux)
+
+
+@pytest.mark.parametrize('integral', [False, True])
+def test_error_feedback_with_the_exact_model_feedforward_tracks_without_error(paper_plant, loop, integral):
+    """A smooth demand (minimum-jerk 0.2 rad in 0.5 s), the exact inverse of the ARX model as feed-forward,
+    u_ff,k = A r_(k+d) / b0: with error feedback (T = S) the output is the demand to rounding error (3e-16
+    rad); with the default T = t0 A_o the feedback pushes the demand a second time: 4 mrad of error without
+    integral action, 21 mrad (a tenth of the move) with it."""
+    n = 200
+    s = np.clip((np.arange(n + 2) - 20) / 50.0, 0.0, 1.0)
+    r = 0.2 * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)
+    a1, a2 = paper_plant.a
+    uff = (r[2:] + a1 * r[1:-1] + a2 * r[:-2]) / paper_plant.b[0]
+    errors = {}
+    for error_feedback in (False, True):
+        d = design_rst(paper_plant.a, paper_plant.b, paper_plant.delay, PAPER_POLES, paper_plant.dt_s,
+                       demand_filter_hz=6.0, integral=integral, error_feedback=error_feedback)
+        assert np.array_equal(d.T, d.S) == error_feedback
+        ctrl = RstController(d)
+        y, _, _ = loop(lambda k, rk, ym: ctrl.update(rk, ym).u + uff[k], r[:n])
+        errors[error_feedback] = float(np.max(np.abs(y - r[:n])))
+    assert errors[True] < 1e-12
+    assert errors[False] > (0.02 if integral else 0.003)
