@@ -5,7 +5,8 @@ shipped joint3 model, with the simulator's potentiometer noise and quantisation.
 a square wave of +-20 mrad about the home pose, period 1 s (steps excite the loop; a smooth
 demand does not, see selftune.py). At 6 s the joint3 command reaching the valves is scaled by
 0.7: with P = P_eq +- k_v u, that is exactly a 30 % lower valve gain k_v (a supply-pressure
-drop), pressure limits included.
+drop), pressure limits included. Also with the integral design of bench experiment 11 (integral
+action, the auxiliary pole 0.95): fixed 10.47 -> 11.96 mrad (+14 %), adaptive 10.50 -> 10.68 (+1.6 %).
 """
 import numpy as np
 import pytest
@@ -27,25 +28,26 @@ def model():
     return RobotModel.load()
 
 
-def _config(adaptive):
+def _config(adaptive, integral_design=False):
     with open(resource_path('config', 'servo.yaml'), encoding='utf-8') as f:
         p = yaml.safe_load(f)['pneubot_servo']['ros__parameters']
     pp = p['pole_placement']
     rst = {j: RstSpec(tuple(pp[j]['a']), tuple(pp[j]['b']), pp[j]['delay'],
                       adaptive=adaptive and j == 'joint3') for j in ('joint1', 'joint2', 'joint3')}
     pid = {j: PidGains(**p['pid'][j]) for j in ('joint1', 'joint2', 'joint3')}
+    extra = dict(integral=True, auxiliary_poles=(0.95,)) if integral_design else dict(integral=pp['integral'])
     return ServoConfig(controller='pole_placement', pid=pid, rst=rst, pole_re=pp['pole_re'],
-                       pole_im=pp['pole_im'], integral=pp['integral'],
+                       pole_im=pp['pole_im'], **extra,
                        demand_filter_hz=p['demand_filter_hz'],
                        demand_filter_order=p['demand_filter_order'], selftune=SelfTuneConfig())
 
 
-def _run(model, adaptive):
+def _run(model, adaptive, integral_design=False):
     from pneubot_sim.plant import Plant, load_plant_config
     plant = Plant(load_plant_config(resource_path('config', 'sim.yaml')), model, seed=0)
     q0 = model.ik(model.home_xy)
     plant.reset(q0)
-    servo = Servo(_config(adaptive), model)
+    servo = Servo(_config(adaptive, integral_design), model)
     servo.reset(q0, servo.holding_feedback(q0))
     n = int(round(DURATION_S / plant.dt_control))
     t, err, gain_est = np.zeros(n), np.zeros(n), np.full(n, np.nan)
@@ -67,9 +69,10 @@ def _run(model, adaptive):
     return window, t, gain_est, ctl
 
 
-def test_self_tuning_restores_the_tracking_after_a_valve_gain_drop(model):
-    fixed, _, _, _ = _run(model, adaptive=False)
-    adapt, t, gain_est, ctl = _run(model, adaptive=True)
+@pytest.mark.parametrize('integral_design', [False, True])
+def test_self_tuning_restores_the_tracking_after_a_valve_gain_drop(model, integral_design):
+    fixed, _, _, _ = _run(model, adaptive=False, integral_design=integral_design)
+    adapt, t, gain_est, ctl = _run(model, adaptive=True, integral_design=integral_design)
     assert isinstance(ctl, AdaptiveRst)
     before = float(np.nanmean(gain_est[(t >= NOMINAL[0]) & (t < NOMINAL[1])]))
     after = float(np.nanmean(gain_est[(t >= AFTER[0]) & (t < AFTER[1])]))
