@@ -22,14 +22,13 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
 from pneubot_description.model import JOINT_NAMES, RobotModel
 from pneubot_common.node_support import (CONTROL_DEPTH, create_draining_subscription, drain, latched_qos,
-                                              parameter_descriptor as _desc, run_node, sample_depth,
-                                              stamp_from_seconds as _stamp, stamp_to_ns,
-                                              stamp_to_seconds as _seconds)
+                                         parameter_descriptor as _desc, run_node, sample_depth,
+                                         stamp_from_seconds as _stamp, stamp_to_ns, stamp_to_seconds as _seconds)
 from pneubot_description.paths import resource_path
 from pneubot_common.round_trip import RoundTrip
 from pneubot_common.safety import SafetyConfig, SafetyState, SafetySupervisor, make_float_voltage
@@ -113,8 +112,7 @@ class SimNode(Node):
         # Messages built once and filled each cycle.
         self.msg_joints = JointState(name=list(JOINT_NAMES))
         self.msg_truth = JointState(name=list(JOINT_NAMES))
-        self.msg_wrench = WrenchStamped()
-        self.msg_wrench.header.frame_id = 'ft_sensor'
+        self.msg_wrench = WrenchStamped(header=Header(frame_id='ft_sensor'))
         self.msg_valve = ValveState(name=list(JOINT_NAMES))
         self.msg_clock = ClockMsg()
         self.create_service(Trigger, 'safety/stop', self._srv_stop)
@@ -189,8 +187,7 @@ class SimNode(Node):
         f = w.wrench.force
         f.x, f.y, f.z = s.force_sensor.tolist()
         self.pub_wrench.publish(w)
-        # The ground truth only while someone reads it (a recorder, a test): a publish with no reader
-        # still converts the message, about 0.1 ms of this cycle; the count is a tenth of that.
+        # Only while read (a recorder, a test): a publish with no reader still converts, ~0.1 ms a cycle.
         if self.pub_truth.get_subscription_count():
             gt = self.msg_truth
             gt.header.stamp = stamp
@@ -256,7 +253,7 @@ class SimNode(Node):
     def _on_transition(self, tr):
         self._publish_status(tr.new, tr.reason, tr.source or 'pneubot_sim')
         text = f'safety: {tr.old.name} -> {tr.new.name}: {tr.reason}'
-        if tr.new == SafetyState.OK:
+        if tr.new == SafetyState.OK:   # two call sites: rclpy fixes one severity per call site
             self.get_logger().info(text)
         else:
             self.get_logger().warning(text)
