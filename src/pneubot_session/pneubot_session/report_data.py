@@ -69,6 +69,10 @@ TOPICS = {
 }
 
 
+# Topics that carry events, not samples: recorded without a message, they say nothing happened.
+EVENT_TOPICS = ('/parameter_events',)
+
+
 class ReportError(BagError):
     """A path that holds no readable session (not a bag, a killed split, a damaged file), or a
     report folder that cannot be created."""
@@ -159,11 +163,15 @@ class SessionData:
 
     @property
     def missing(self):
-        """The report's topics that the bag does not hold (or holds no message of)."""
-        return [t for t in TOPICS if t not in self.topics]
+        """The report's topics that the bag does not hold (or holds no message of).
+
+        A recorded /parameter_events without a message is not missing: no parameter changed
+        during the session (the nodes declared theirs before the recorder started).
+        """
+        return [t for t in TOPICS if t not in self.topics and not (t in EVENT_TOPICS and t in self.present)]
 
     def has(self, topic):
-        return topic not in self.missing
+        return topic in self.topics
 
     def t(self, topic):
         """Header-stamp times of ``topic`` in s from the session start."""

@@ -117,8 +117,9 @@ TOPIC_TYPES = {
 }
 
 
-def write_session(out, types, model, skip=(), split_s=2.5):
-    """A 4 s session folder (two splits) with every topic of the report but those in ``skip``."""
+def write_session(out, types, model, skip=(), split_s=2.5, silent=()):
+    """A 4 s session folder (two splits) with every topic of the report but those in ``skip``; the
+    topics of ``silent`` are recorded (in the bag's metadata) without a message."""
     m = Msgs(types)
     t, offset, actual, force = signals()
     q = np.array([model.ik(p) for p in actual])
@@ -127,7 +128,7 @@ def write_session(out, types, model, skip=(), split_s=2.5):
     rows = []   # (log_ns, topic, msg)
 
     def add(topic, stamp_ns, msg, log_ns=None):
-        if topic not in skip:
+        if topic not in skip and topic not in silent:
             rows.append((stamp_ns + DELAY_NS if log_ns is None else log_ns, topic, msg))
 
     Safety = m.T['pneubot_msgs/msg/SafetyStatus']
@@ -284,6 +285,16 @@ def test_report_md_states_each_number_with_its_definition(report):
                    'dimensionless squared jerk', 'force cycles:', 'impedance fidelity:'):
         assert phrase in md, phrase
     assert 'Missing from the bag' not in md
+
+
+def test_parameter_events_recorded_without_a_change_are_not_missing(tmp_path, types, model):
+    bag = write_session(tmp_path / 'no-change', types, model, split_s=10.0, silent=('/parameter_events',))
+    rep = make_report(bag / 'split_0000', progress=False)
+    assert rep.missing == []
+    # The K change is then read from the K/C of /admittance/state.
+    assert rep.numbers['impedance_changes'] == [
+        {'t_s': 2.0, 'parameter': 'stiffness.y', 'old': 50.0, 'new': 170.0}]
+    assert 'Missing from the bag' not in rep.markdown.read_text()
 
 
 def test_a_bag_without_ground_truth_reports_what_is_there(tmp_path, types, model):
