@@ -215,17 +215,16 @@
     $('stop-therapy').addEventListener('click', () => send('stop_therapy'));
     $('tare').addEventListener('click', () => send('tare'));
     // The stop acts on the press (pointerdown: a finger or the mouse going down), not on the release
-    // that makes a click; a keyboard activation (Enter, Space) has no press and sends on its click.
+    // that makes a click; a keyboard or assistive activation (Enter, Space, a screen reader) has no
+    // press and sends on its click, whose detail (the pointer's click count) is 0.
     // The press time, epoch ms, is kept for the browser test (docs/design.md, "pneubot_console").
-    let pressedAt = -Infinity;
     $('stop').addEventListener('pointerdown', (ev) => {
       if (ev.button !== 0) return;
-      pressedAt = performance.now();
       window.pneubotStopPressedAt = performance.timeOrigin + ev.timeStamp;
       send('stop');
     });
-    $('stop').addEventListener('click', () => {
-      if (performance.now() - pressedAt < 2000) return;      // this click ends a press already sent
+    $('stop').addEventListener('click', (ev) => {
+      if (ev.detail > 0) return;              // a pointer's click: its press was sent on pointerdown
       window.pneubotStopPressedAt = Date.now();
       send('stop');
     });
