@@ -17,7 +17,7 @@
   <exec_depend>pneubot_session</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-aiohttp</exec_depend>
-  <!-- --foxglove: foxglove-sdk from PyPI (requirements.txt) -->
+  <!-- the Foxglove server (option foxglove): foxglove-sdk from PyPI, in requirements.txt -->
 
   <test_depend>python3-pytest</test_depend>
 
