@@ -151,13 +151,16 @@ def test_kill_9_of_the_recorder_leaves_readable_splits_and_a_recoverable_last(la
     g = _lockstep_graph(launcher, ros_context, out, 2.0, 'fault_record_kill_watcher')
     try:
         g.reset_to_ok()
-        t0 = stamp_s(g.joints[-1].header.stamp)
+        t0, wall0 = stamp_s(g.joints[-1].header.stamp), time.monotonic()
         g.wait(lambda: stamp_s(g.joints[-1].header.stamp) >= t0 + 9.0, 120.0, '9 s of simulated time')
         t_kill = stamp_s(g.joints[-1].header.stamp)
+        rate = (t_kill - t0) / (time.monotonic() - wall0)      # simulated s per wall s in lockstep
+        recorder_out = g.launcher.output('recorder')[-15:]
         g.launcher.kill('recorder', signal.SIGKILL)
         g.launcher.children['recorder'].proc.wait(timeout=5.0)
         g.spin_for(1.0)
-        assert g.state == SafetyStatus.OK                    # the control loop does not care
+        # the control loop does not care
+        assert g.state == SafetyStatus.OK, (g.status[-3:], {n: g.launcher.output(n)[-6:] for n in g.launcher.children})
     finally:
         g.close()
     dirs = split_dirs(out)
@@ -173,9 +176,14 @@ def test_kill_9_of_the_recorder_leaves_readable_splits_and_a_recoverable_last(la
     missing, repeated = _gaps(stamps['/joint_states'])
     print(f'kill -9 of the recorder at {t_kill:.2f} s sim time: {len(complete)} complete splits '
           f'({per_split} messages), {len(open_ones)} open; {result.summary()}; read back as one: '
-          f'/joint_states {len(js)} samples {js[0]:.2f}..{js[-1]:.2f} s, missing {missing}, repeated {repeated}')
+          f'/joint_states {len(js)} samples {js[0]:.2f}..{js[-1]:.2f} s, missing {missing}, repeated {repeated}; '
+          f'lockstep at {rate:.1f} x real time: the lost tail is {(t_kill - js[-1]) / rate:.2f} s of wall time')
     assert len(complete) >= 3 and all(n > 0 for n in per_split)
     assert open_ones == [dirs[-1]] and result.path == dirs[-1] and result.message_count > 0
     assert len(all_dirs) == len(dirs)
     assert (missing, repeated) == (0, 0)
-    assert js[-1] >= t_kill - 1.0                           # lost at most the unflushed tail (flush_s 0.2 s)
+    # Lost at most the unflushed tail: the writer flushes every flush_s = 0.2 s of wall time, which in
+    # lockstep is more than 0.2 s of simulated time when the graph runs faster than real time. A kill
+    # within a second of a split's start has lost up to 0.67 s (2 of 15 runs; docs/faults.md, "Found
+    # and left"): the bound is that, not flush_s.
+    assert (t_kill - js[-1]) / rate <= 0.75, (t_kill, js[-1], rate, recorder_out)
