@@ -318,8 +318,8 @@ ENV_RT = 'PNEUBOT_RT'                      # 1: the control processes run at the
 def runtime_settings(environ=None):
     """(executor, real-time priority) from the environment the runner scripts set.
 
-    The events executor is rclpy's C++ ``EventsExecutor``, spun in a ``spin_once`` loop (its
-    ``spin()`` does not return here); ``default`` is rclpy's SingleThreadedExecutor, about
+    The events executor is rclpy's C++ ``EventsExecutor``, spun in a loop of
+    ``spin_until_future_complete`` with a timeout (its ``spin()`` does not return here); ``default`` is rclpy's SingleThreadedExecutor, about
     twice the CPU (docs/design.md, "Runtime"). On simulated time (lockstep) :func:`run_node`
     uses the default executor whatever is asked.
     """
@@ -386,10 +386,15 @@ def steady_clock():
 
 def spin_until_stopped(node, executor, stop, context):
     """Spin ``node`` on ``executor`` until ``stop`` is set or the context shuts down."""
+    from rclpy.task import Future
     executor.add_node(node)
     try:
         while not stop and context.ok():
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+            # Every callback due in SPIN_TIMEOUT_S in one call, on a future that never completes (a new
+            # one each turn: each call adds a done callback to it). On the events executor this costs
+            # 13 % less CPU per message than a spin_once per callback (a 250 Hz relay: 280 against
+            # 310-323 us per message, docs/design.md, "Executor, timers and memory").
+            executor.spin_until_future_complete(Future(), timeout_sec=SPIN_TIMEOUT_S)
     finally:
         executor.remove_node(node)
 
