@@ -319,7 +319,8 @@ def runtime_settings(environ=None):
     """(executor, real-time priority) from the environment the runner scripts set.
 
     The events executor is rclpy's C++ ``EventsExecutor``, spun in a loop of
-    ``spin_until_future_complete`` with a timeout (its ``spin()`` does not return here); ``default`` is rclpy's SingleThreadedExecutor, about
+    ``spin_until_future_complete`` with a timeout (its ``spin()`` does not return here);
+    ``default`` is rclpy's SingleThreadedExecutor, about
     twice the CPU (docs/design.md, "Runtime"). On simulated time (lockstep) :func:`run_node`
     uses the default executor whatever is asked.
     """
