@@ -308,10 +308,13 @@ class FaultGraph:
         """
         n0 = len(self.commands)
         self.wait(lambda: len(self.commands) >= n0 + 5, 20.0, 'valve commands to flow')
-        if not self.lockstep and self.launcher.alive('admittance') and self.state != SafetyStatus.OK:
+        if self.launcher.alive('admittance') and self.state != SafetyStatus.OK:
             # As ./pneubot up does: reset once the chain sample -> demand -> command is on time
             # (until the admittance's first demand the servo's demand age grows and refuses it;
             # after a restart, until the servo has discovered the new admittance: 4 s once, loaded).
+            # In lockstep too: the servo heard no demand for 5.5 s of simulated time after the
+            # start in two of about 20 runs of the recorder's kill test, and eight resets in 1.2 s
+            # were all refused as stale.
             on_time, why = self.w.wait_chain_on_time(0.5, 30.0)
             assert on_time or self.state != SafetyStatus.NOT_STARTED, why
         message = ''
