@@ -208,6 +208,10 @@ def demo(argv):
         finally:
             watcher.close()
             rclpy.try_shutdown()
+            if has_recorder:
+                # The session ends with the therapy: the recorder closes before the graph stops, so
+                # the stop a servo that exits before the sim latches is not in the session's bag.
+                launch.stop('pneubot_recorder', grace_s=5.0)
             launch.stop_all(grace_s=3.0)
             log.close()
     if not has_recorder:
