@@ -14,18 +14,19 @@ import yaml
 from sensor_msgs.msg import JointState
 
 from pneubot_bench import calibrate_sim
+from pneubot_common.force_model import GRAVITY_WORLD
 from pneubot_description.model import RobotModel
 from pneubot_description.paths import resource_path
 from pneubot_msgs.msg import AdmittanceState
+from pneubot_session.bags import stamp_to_seconds
 from pneubot_session.graph import GraphWatcher
 from faults_helpers import reset_when_on_time, start_lockstep, start_therapy
 
 HANDLE_KG = 0.4
-GRAVITY = np.array([0.0, 0.0, -9.80665])     # m/s^2, base_link (z up), as the simulator's
 
 
 def _stamp_s(msg):
-    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+    return float(stamp_to_seconds(msg.header.stamp))
 
 
 def test_the_calibrated_handle_turned_by_a_therapy_reads_no_force(launcher, ros_context, tmp_path):
@@ -65,7 +66,7 @@ def test_the_calibrated_handle_turned_by_a_therapy_reads_no_force(launcher, ros_
     q_run = [q for t, q in truth if t >= t0]
     assert len(run) > 800 and len(q_run) > 800
     # The handle's weight in the sensor frame, through the run, against the tared (first) pose.
-    weight = np.array([model.fk_frames(q)[1].rotation.T.dot(HANDLE_KG * GRAVITY) for q in q_run[::10]])
+    weight = np.array([model.fk_frames(q)[1].rotation.T.dot(HANDLE_KG * GRAVITY_WORLD) for q in q_run[::10]])
     change = float(np.max(np.linalg.norm(weight - weight[0], axis=1)))
     reach = max(s.reference.y for s in run) - min(s.reference.y for s in run)
     force = np.array([[s.force_task.x, s.force_task.y] for s in run])
