@@ -313,6 +313,7 @@ EXECUTORS = ('events', 'default')
 ENV_EXECUTOR = 'PNEUBOT_EXECUTOR'          # events (the default) or default: set by the runners' --executor
 ENV_RT_PRIORITY = 'PNEUBOT_RT_PRIORITY'    # SCHED_FIFO priority, 0 = normal: set by the runners' --rt
 ENV_RT = 'PNEUBOT_RT'                      # 1: the control processes run at the control priority
+ENV_PROFILE_DIR = 'PNEUBOT_PROFILE_DIR'    # a folder: each node writes <name>.prof (cProfile of its spin)
 
 
 def runtime_settings(environ=None):
@@ -407,6 +408,18 @@ def _uses_sim_time(node):
         return False
 
 
+def _start_profiler():
+    """A running cProfile.Profile when PNEUBOT_PROFILE_DIR names a folder (where the time goes), else None."""
+    folder = os.environ.get(ENV_PROFILE_DIR)
+    if not folder:
+        return None
+    import cProfile
+    os.makedirs(folder, exist_ok=True)
+    profiler = cProfile.Profile()
+    profiler.enable()
+    return profiler
+
+
 def run_node(node_class, args=None, *, name, config_errors, log_fatal=False, on_start=None, on_stop=None):
     """The nodes' ``main``: init, construct, spin until SIGINT/SIGTERM or shutdown, destroy; the exit code.
 
@@ -484,11 +497,15 @@ def run_node(node_class, args=None, *, name, config_errors, log_fatal=False, on_
         # within 2 s), where the default executor answered every one. Lockstep has CPU to spare.
         executor_kind = 'default'
     executor = make_executor(executor_kind, context)
+    profiler = _start_profiler()
     try:
         spin_until_stopped(node, executor, stop, context)
     except KeyboardInterrupt:
         pass
     finally:
+        if profiler is not None:
+            profiler.disable()
+            profiler.dump_stats(os.path.join(os.environ[ENV_PROFILE_DIR], f'{name}.prof'))
         try:
             if on_stop is not None:
                 on_stop(node)
