@@ -24,6 +24,8 @@ import time
 
 import numpy as np
 
+from pneubot_common.force_model import STANDARD_GRAVITY
+
 __all__ = ['POSES', 'JIG_POINTS', 'MASSES_KG', 'run', 'entry_errors', 'main']
 
 # Joint angles (rad) of the poses: the sensor turns with joint2 + joint3 over -2.7 .. 0.3 rad.
@@ -33,7 +35,6 @@ LOAD_POSES = 3
 JIG_POINTS = [(0.0, 0.0, 0.08), (0.0, 0.0, 0.2), (0.1, 0.0, 0.08), (-0.1, 0.0, 0.08), (0.0, 0.1, 0.08),
               (0.0, -0.1, 0.08)]
 MASSES_KG = (2.0, 5.0)
-G = 9.80665
 
 
 def _mean_reading(plant, samples):
@@ -77,7 +78,7 @@ def run(overrides=None, samples=50, seed=1, handle_mass_kg=0.4, say=print, sim_c
             for point in JIG_POINTS:
                 for d in directions:
                     for mass in MASSES_KG:
-                        force = d * mass * G
+                        force = d * mass * STANDARD_GRAVITY
                         plant.set_calibration_loads([force], [point])
                         proc.add_load(pose, force, point, _mean_reading(plant, samples))
                         n += 1

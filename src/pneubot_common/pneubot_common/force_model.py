@@ -43,10 +43,12 @@ import yaml
 
 from pneubot_common.errors import ConfigError
 
-__all__ = ['GRAVITY_WORLD', 'ForceModelError', 'SensorLoadModel', 'CalibrationInUse',
+__all__ = ['STANDARD_GRAVITY', 'GRAVITY_WORLD', 'ForceModelError', 'SensorLoadModel', 'CalibrationInUse',
            'load_force_calibration', 'force_calibration_section', 'SECTION']
 
-GRAVITY_WORLD = np.array([0.0, 0.0, -9.80665])     # m/s^2 in base_link (z up)
+# The one value of g in the code (the driver's calibration, the simulator's handle and loads, the bench).
+STANDARD_GRAVITY = 9.80665                                   # m/s^2
+GRAVITY_WORLD = np.array([0.0, 0.0, -STANDARD_GRAVITY])     # m/s^2 in base_link (z up)
 SECTION = 'force_calibration'
 _NODE = 'pneubot_admittance'
 

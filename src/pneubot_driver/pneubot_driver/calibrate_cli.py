@@ -49,6 +49,7 @@ from pneubot_driver.backend import BackendError
 from pneubot_driver.calibration import fit_force_matrix, fit_joint
 from pneubot_driver.driver_config import NODE_NAME, DriverConfig, load_params_file
 from pneubot_common.errors import ConfigError
+from pneubot_common.force_model import STANDARD_GRAVITY
 from pneubot_driver.errors import DriverConfigError
 
 __all__ = ['main', 'Session']
@@ -223,7 +224,7 @@ class Session:
                     if words[0].lower() == 'push' and len(words) == 7:
                         force, point = [float(x) for x in words[1:4]], [float(x) for x in words[4:7]]
                     elif len(words) == 4:
-                        force = [0.0, 0.0, -float(words[0]) * 9.80665]
+                        force = [0.0, 0.0, -float(words[0]) * STANDARD_GRAVITY]
                         point = [float(x) for x in words[1:4]]
                     else:
                         raise ValueError

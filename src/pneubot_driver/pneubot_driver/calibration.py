@@ -41,6 +41,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from pneubot_common.force_model import STANDARD_GRAVITY
 from pneubot_driver.errors import CalibrationFitError, DriverConfigError
 from pneubot_driver.force_calibration import (CrosstalkFit, LoadSample, MatrixFit, Payload,
                                               PayloadFit, compensate_gravity, fit_calibration_matrix,
@@ -53,7 +54,6 @@ __all__ = ['JointCalibration', 'JointCalibrations', 'ForceCalibration',
            'CrosstalkFit', 'fit_crosstalk', 'Payload', 'PayloadFit', 'fit_payload',
            'gravity_reading', 'compensate_gravity']
 
-STANDARD_GRAVITY = 9.80665   # m/s^2
 
 
 def _num(path: str, value, unit: str, lo: float, hi: float) -> float:

@@ -64,8 +64,7 @@ from dataclasses import dataclass, field
 from typing import Optional, Sequence
 
 import numpy as np
-from scipy import constants
-
+from pneubot_common.force_model import GRAVITY_WORLD, STANDARD_GRAVITY
 from pneubot_driver.errors import CalibrationFitError
 
 __all__ = ['DEFAULT_MAX_CONDITION', 'FORCE_AXES', 'TORQUE_AXES', 'MOMENT_AXES',
@@ -78,7 +77,6 @@ DEFAULT_MAX_CONDITION = 1e3
 FORCE_AXES = ('Fx', 'Fy', 'Fz')
 TORQUE_AXES = ('Tx', 'Ty', 'Tz')
 MOMENT_AXES = ('Mx', 'My', 'Mz')
-GRAVITY_WORLD = np.array([0.0, 0.0, -constants.g])     # m/s^2 in base_link (z up)
 _MIN_TILT_RAD = 0.1
 
 
@@ -607,7 +605,7 @@ def fit_payload(rotations, readings, min_tilt_rad=_MIN_TILT_RAD,
         raise CalibrationFitError(f'readings: {y.shape[0]} rows for {n} rotations; allowed '
                                   'one reading per pose')
     g_s = np.array([r.T @ GRAVITY_WORLD for r in rots])
-    unit = g_s / constants.g
+    unit = g_s / STANDARD_GRAVITY
     tilt = float(np.max(np.arccos(np.clip(unit @ unit.T, -1.0, 1.0)))) if n else 0.0
     if n < 2 or tilt < float(min_tilt_rad):
         raise CalibrationFitError(
