@@ -169,9 +169,18 @@ class Launcher:
             child.proc.wait(timeout=5.0)
         return child.returncode
 
-    def stop_all(self, grace_s=None):
-        """Stop every child, in reverse start order, within about ``grace_s`` in total."""
+    def stop_all(self, grace_s=None, first=()):
+        """Stop every child, in reverse start order, within about ``grace_s`` in total.
+
+        ``first``: names of children stopped, one by one and each waited for (``grace_s`` each),
+        before the others: the observers (a recorder, a console), so a recording closes while the
+        graph still runs and does not end with the graph's own shutdown (a servo gone before the
+        sim latches "no valve command" in the sim's last samples).
+        """
         grace = self.grace_s if grace_s is None else grace_s
+        for name in first:
+            if name in self.children:
+                self.stop(name, grace_s=grace)
         running = [c for c in reversed(list(self.children.values())) if c.returncode is None]
         for child in running:
             try:
