@@ -55,7 +55,7 @@ def _finite_vector(values, size, what):
         raise ForceInputError(f'{what} = {values!r}: expected {size} numbers') from None
     if vec.shape != (size,):
         raise ForceInputError(f'{what} has {vec.size} components: expected {size}')
-    if not np.all(np.isfinite(vec)):
+    if not all(math.isfinite(v) for v in vec.tolist()):      # scalar tests: cheaper than numpy's on 2-3 values
         raise ForceInputError(f'{what} = {vec.tolist()} is not finite')
     return vec
 
@@ -161,6 +161,9 @@ def deadband(force_n, width_n):
         Same shape as ``force_n``, N.
     """
     f = np.asarray(force_n, dtype=float)
+    if width_n == 0.0:
+        # sign(f) max(|f|, 0) is f itself (a product by +-1 or 0 is exact): the per-sample default, off.
+        return f.copy()
     return np.sign(f) * np.maximum(np.abs(f) - float(width_n), 0.0)
 
 

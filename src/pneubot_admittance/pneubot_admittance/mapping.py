@@ -39,6 +39,8 @@ Example
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 from scipy.optimize import minimize
 
@@ -82,7 +84,9 @@ def _finite_point(values, what):
         p = np.asarray(values, dtype=float).reshape(-1)
     except (TypeError, ValueError):
         raise UnreachableError(f'{what} = {values!r}: expected (x, y) in m') from None
-    if p.shape != (2,) or not np.all(np.isfinite(p)):
+    # Scalar tests on the two floats: numpy's reductions cost more than the arithmetic on a 2-vector
+    # (this runs twice per sample).
+    if p.shape != (2,) or not all(math.isfinite(v) for v in p.tolist()):
         raise UnreachableError(f'{what} = {p.tolist()} m: expected 2 finite numbers (x, y)')
     return p
 
@@ -109,6 +113,7 @@ class TaskMapping:
         ws = model.workspace
         self.box_lo = np.array([ws['x_min'], ws['y_min']])
         self.box_hi = np.array([ws['x_max'], ws['y_max']])
+        self._box = (tuple(self.box_lo.tolist()), tuple(self.box_hi.tolist()))   # plain floats for in_box
         self.q_lo = np.array(model.lower[1:], dtype=float)
         self.q_hi = np.array(model.upper[1:], dtype=float)
         n = int(grid_n)
@@ -128,8 +133,9 @@ class TaskMapping:
 
     def in_box(self, xy):
         """True when (x, y) m lies in the workspace box (bounds included)."""
-        p = np.asarray(xy, dtype=float)
-        return bool(np.all(p >= self.box_lo) and np.all(p <= self.box_hi))
+        x, y = np.asarray(xy, dtype=float).reshape(2).tolist()
+        (x_lo, y_lo), (x_hi, y_hi) = self._box
+        return x_lo <= x <= x_hi and y_lo <= y <= y_hi
 
     def _ik(self, xy):
         return self.model.ik(xy, joint1=self.joint1_rad)
@@ -274,9 +280,9 @@ class TaskMapping:
         """
         f = np.asarray(force_task_xy, dtype=float).reshape(-1)
         q = np.asarray(q, dtype=float).reshape(-1)
-        if f.shape != (2,) or not np.all(np.isfinite(f)):
+        if f.shape != (2,) or not all(math.isfinite(v) for v in f.tolist()):
             raise ForceInputError(f'force_task_xy = {f.tolist()} N: expected 2 finite numbers')
-        if q.shape != (3,) or not np.all(np.isfinite(q)):
+        if q.shape != (3,) or not all(math.isfinite(v) for v in q.tolist()):
             raise ForceInputError(f'q = {q.tolist()} rad: expected 3 finite joint angles')
         tau = self.model.jacobian(q).T @ f
         return np.array([0.0, float(tau[0]), float(tau[1])])

@@ -410,8 +410,13 @@ class Sequence(Segment):
 
     def _local(self, t, start):
         entries, starts = self._timeline(start)
-        p, v, a = np.zeros((t.size, 2)), np.zeros((t.size, 2)), np.zeros((t.size, 2))
         which = np.maximum(np.searchsorted(starts, t, side='right') - 1, 0)
+        if t.size == 1:
+            # One instant (the player's sample, each control period): its segment alone, without the
+            # masks that sort a batch of times into segments.
+            t0, _, _, seg, offset = entries[int(which[0])]
+            return seg.evaluate(t - t0, offset)
+        p, v, a = np.zeros((t.size, 2)), np.zeros((t.size, 2)), np.zeros((t.size, 2))
         for k in np.unique(which):
             t0, _, _, seg, offset = entries[k]
             mask = which == k

@@ -134,7 +134,7 @@ class Tare:
             raise self._input_error(f'{what} = {reading!r}: expected {self._size} numbers') from None
         if vec.shape != (self._size,):
             raise self._input_error(f'{what} has {vec.size} components: expected {self._size}')
-        if not np.all(np.isfinite(vec)):
+        if not all(math.isfinite(v) for v in vec.tolist()):    # per sample: scalar tests, cheaper than numpy's
             raise self._input_error(f'{what} = {vec.tolist()} is not finite')
         self._history.append(vec.copy())
 
