@@ -131,8 +131,17 @@ class VelocityEstimator:
         if q.shape != (self.n_joints,):
             raise ValueError(f'velocity estimate: {q.size} angles for {self.n_joints} joints')
         if t_s is None:
-            if self.previous is not None:
-                self.estimate = self._keep * self.estimate + self.gain * (q - self.previous) / self.dt_s
+            est = self.estimate
+            if self.previous is not None and np.shape(est) != q.shape:
+                # An estimate set by hand to a scalar (``estimate = 0``): the array form broadcasts it.
+                self.estimate = self._keep * est + self.gain * (q - self.previous) / self.dt_s
+            elif self.previous is not None:
+                # Element by element in floats (numpy on a few angles costs more than the arithmetic):
+                # the same operations, in the same order, as keep * estimate + gain * (q - previous) / dt.
+                keep, gain, dt = self._keep, self.gain, self.dt_s
+                self.estimate = np.array([keep * e + gain * (x - p) / dt for e, x, p in
+                                          zip(np.asarray(est, dtype=float).tolist(), q.tolist(),
+                                              np.asarray(self.previous, dtype=float).tolist())])
             self.previous, self.previous_t_s = q, None
             return self.estimate
         t_s = float(t_s)

@@ -185,12 +185,16 @@ class SafetySupervisor:
         config.validate(n_joints=len(names))
         self._config = config
         self._names = names
+        self._name_set = frozenset(names)
         self._index = {n: i for i, n in enumerate(names)}
         self._n = len(names)
         self._float_voltage = float_voltage
         self._on_transition = on_transition
         self._u_lo = config.per_joint('u_min', self._n)
         self._u_hi = config.per_joint('u_max', self._n)
+        # The cycle works on Python floats: on 3-element arrays each numpy call costs more
+        # than its arithmetic. The range as (low, high) pairs per joint:
+        self._u_range = tuple(zip(self._u_lo.tolist(), self._u_hi.tolist()))
         self._lock = threading.RLock()
 
         self._state = SafetyState.NOT_STARTED
@@ -293,9 +297,10 @@ class SafetySupervisor:
             stamp_now_s = self._finite_time(stamp_now_s, 'stamp_now_s')
         with self._lock:
             if stamp_now_s is not None:
-                stale = self._stamp_outside_window(stamp_now_s, stamp_s)
                 if self._recent_stamps and self._cmd_samples:
                     stale = self._stamp_outside_samples(stamp_now_s, stamp_s)
+                else:
+                    stale = self._stamp_outside_window(stamp_now_s, stamp_s)
                 if stale is not None:
                     # Not kept as the last refusal that blocks a reset: a late command says
                     # nothing of the next one, and a servo that is only late is caught by the
@@ -303,7 +308,7 @@ class SafetySupervisor:
                     self._counts['refused'] += 1
                     return CommandVerdict(False, stale, stale_stamp=True)
             names = list(joint_names)
-            if len(names) != self._n or set(names) != set(self._names):
+            if len(names) != self._n or self._name_set != set(names):
                 return self._refuse(
                     f'joint names {names} do not match {self._names}')
             try:
@@ -313,6 +318,7 @@ class SafetySupervisor:
             if values.shape != (self._n,):
                 return self._refuse(
                     f'{values.size} valve voltages for {self._n} joints')
+            values = values.tolist()      # floats: cheaper to check and reorder than numpy scalars
             for i, x in enumerate(values):
                 if not math.isfinite(x):
                     return self._refuse_and_latch(
@@ -341,10 +347,10 @@ class SafetySupervisor:
                 return self._refuse_and_latch(
                     f'joint demand stale: age {age * 1e3:.0f} ms > '
                     f'{limit * 1e3:.0f} ms', now_s)
-            ordered = np.empty(self._n)
+            ordered = [0.0] * self._n
             for name, x in zip(names, values):
                 ordered[self._index[name]] = x
-            self._u_cmd = ordered
+            self._u_cmd = np.array(ordered)
             self._cmd_arrival_s = now_s
             self._steps_since_cmd = 0
             self._cmd_stamp_s = stamp
@@ -432,37 +438,41 @@ class SafetySupervisor:
                 self._late_in_row += 1
             else:
                 self._late_in_row = 0
-            u_float_raw = self._float_value(inputs)
-            u_float = np.clip(u_float_raw, self._u_lo, self._u_hi)
-            float_clamped = u_float != u_float_raw
+            # Lists of floats up to the output (see __init__); the same operations, element
+            # by element, as the array form, so the same numbers.
+            q = self._angles(inputs.q)
+            u_float_raw = self._float_value(inputs, q)
+            u_float = _clip(u_float_raw, self._u_range)
+            float_clamped = [a != b for a, b in zip(u_float, u_float_raw)]
 
             if self._state == SafetyState.OK:
-                cause = self._first_cause(inputs, now_s, for_reset=False)
+                cause = self._first_cause(inputs, now_s, for_reset=False, q_ok=q is not None)
                 if cause is not None:
                     self._latch(cause[0], cause[1], now_s)
 
             if self._state == SafetyState.OK:
-                u_raw = self._u_cmd
-                u = np.clip(u_raw, self._u_lo, self._u_hi)
-                clamped = u != u_raw
+                u_raw = self._u_cmd.tolist()
+                u = _clip(u_raw, self._u_range)
+                clamped = [a != b for a, b in zip(u, u_raw)]
             elif self._state == SafetyState.PROTECTIVE_STOP:
                 u = self._ramp(now_s, u_float)
                 clamped = float_clamped
             else:
                 u = u_float
                 clamped = float_clamped
-            # Belt and braces: every path above is finite and in range.
-            u = np.clip(np.nan_to_num(u, nan=0.0), self._u_lo, self._u_hi)
-            self._counts['clamped'] += int(np.count_nonzero(clamped))
-            self._u_applied = u.copy()
+            # Belt and braces: every path above is finite and in range (NaN -> 0 V; +/-Inf
+            # clipped to the range, as nan_to_num and clip would).
+            u = _clip([0.0 if math.isnan(x) else x for x in u], self._u_range)
+            self._counts['clamped'] += sum(clamped)
+            self._u_applied = np.array(u)
             self._last_step_s = now_s
             self._last_inputs = inputs
             events = tuple(self._pending)
             self._pending.clear()
-            return SafetyOutput(u=u, state=self._state, reason=self._reason,
-                                source=self._source, clamped=clamped.copy(),
+            return SafetyOutput(u=np.array(u), state=self._state, reason=self._reason,
+                                source=self._source, clamped=np.array(clamped, dtype=bool),
                                 counts=self._counts_copy(),
-                                u_float=u_float.copy(), events=events)
+                                u_float=np.array(u_float), events=events)
 
     # -- internals ----------------------------------------------------------
     @staticmethod
@@ -539,41 +549,51 @@ class SafetySupervisor:
         self._ramp_t0_s = time_s
         self._transition(SafetyState.PROTECTIVE_STOP, reason, source, time_s)
 
-    def _ramp(self, now_s: float, u_float: np.ndarray) -> np.ndarray:
-        """u = (1 - a) u0 + a u_f, a = min(1, (t - t0) / T_stop)."""
+    def _ramp(self, now_s: float, u_float: list) -> list:
+        """u = (1 - a) u0 + a u_f, a = min(1, (t - t0) / T_stop), per joint (floats)."""
         if self._ramp_t0_s is None:
             self._ramp_t0_s = now_s
         if self._ramp_from_u is None:
-            self._ramp_from_u = u_float.copy()
+            self._ramp_from_u = np.array(u_float)
         alpha = (now_s - self._ramp_t0_s) / self._config.stop_time_s
         # Snap the last ramp cycle to 1 against float rounding of t - t0.
         alpha = 1.0 if alpha >= 1.0 - 1e-6 else max(0.0, alpha)
-        return (1.0 - alpha) * self._ramp_from_u + alpha * u_float
+        return [(1.0 - alpha) * u0 + alpha * uf for u0, uf in zip(self._ramp_from_u.tolist(), u_float)]
 
-    def _float_value(self, inputs: SafetyInputs) -> np.ndarray:
-        """Float voltages at this cycle; 0 V where the angle failed."""
-        q = inputs.q
+    def _angles(self, q: Any) -> Optional[np.ndarray]:
+        """``q`` as a float array if it is one finite angle per joint, else None (the reading failed)."""
         if q is None:
-            return np.zeros(self._n)
+            return None
         q = np.asarray(q, dtype=float)
-        if q.shape != (self._n,) or not np.all(np.isfinite(q)):
-            return np.zeros(self._n)
+        if q.shape != (self._n,) or not all(map(math.isfinite, q.tolist())):
+            return None
+        return q
+
+    def _float_value(self, inputs: SafetyInputs, q: Optional[np.ndarray]) -> list:
+        """Float voltages at this cycle (floats) at the angles ``q`` (:meth:`_angles`); 0 V
+        where the angle failed."""
+        if q is None:
+            return [0.0] * self._n
         qd = inputs.qd_est
         qd = np.zeros(self._n) if qd is None else np.asarray(qd, dtype=float)
         if qd.shape != (self._n,):
             qd = np.zeros(self._n)
-        qd = np.where(np.isfinite(qd), qd, 0.0)
+        elif all(map(math.isfinite, qd.tolist())):
+            qd = qd.copy()               # the callable gets its own array, as from np.where
+        else:
+            qd = np.where(np.isfinite(qd), qd, 0.0)
         u = np.asarray(self._float_voltage(q, qd), dtype=float)
         if u.shape != (self._n,):
             raise SafetyConfigError(
                 f'float_voltage returned shape {u.shape}: allowed '
                 f'({self._n},), one voltage per joint')
-        return np.where(np.isfinite(u), u, 0.0)
+        return [x if math.isfinite(x) else 0.0 for x in u.tolist()]
 
     def _first_cause(self, inputs: SafetyInputs, now_s: float,
-                     for_reset: bool) -> Optional[tuple]:
+                     for_reset: bool, q_ok: Optional[bool] = None) -> Optional[tuple]:
         """First latching condition present, as (reason, source), in the
-        order of docs/design.md; None if all clear."""
+        order of docs/design.md; None if all clear. ``q_ok``: whether
+        ``inputs.q`` is valid, if the caller checked already (:meth:`_angles`)."""
         cfg = self._config
         # 1. valve commands
         if for_reset and self._last_refusal is not None:
@@ -607,17 +627,24 @@ class SafetySupervisor:
         if not inputs.sensors_fresh:
             return (f'sensors silent (no fresh joint or force reading '
                     f'within {cfg.sensor_timeout_s * 1e3:.0f} ms)'), 'sensors'
-        q = inputs.q
-        if q is None or np.shape(q) != (self._n,) or \
-                not np.all(np.isfinite(np.asarray(q, dtype=float))):
+        if q_ok is None:
+            q_ok = self._angles(inputs.q) is not None
+        if not q_ok:
             return 'joint angle reading failed', 'sensors'
         if inputs.force_n is None:
             return 'force reading missing', 'sensors'
-        force = np.asarray(inputs.force_n, dtype=float)
-        if not np.all(np.isfinite(force)):
-            return 'force reading not finite', 'sensors'
+        if isinstance(inputs.force_n, float):
+            # A magnitude (the sim's): its norm, sqrt(f f), without the arrays.
+            force = float(inputs.force_n)
+            if not math.isfinite(force):
+                return 'force reading not finite', 'sensors'
+            magnitude = math.sqrt(force * force)
+        else:
+            force = np.asarray(inputs.force_n, dtype=float)
+            if not np.all(np.isfinite(force)):
+                return 'force reading not finite', 'sensors'
+            magnitude = float(np.linalg.norm(np.atleast_1d(force)))
         # 3. force ceiling
-        magnitude = float(np.linalg.norm(np.atleast_1d(force)))
         if magnitude > cfg.force_limit_n:
             return (f'force {magnitude:.1f} N above limit '
                     f'{cfg.force_limit_n:g} N'), 'force'
@@ -626,7 +653,10 @@ class SafetySupervisor:
         if xy is None:
             return 'end-point unknown', 'workspace'
         xy = np.asarray(xy, dtype=float)
-        if xy.shape != (2,) or not np.all(np.isfinite(xy)):
+        if xy.shape != (2,):
+            return 'end-point not finite', 'workspace'
+        xy = xy.tolist()
+        if not (math.isfinite(xy[0]) and math.isfinite(xy[1])):
             return 'end-point not finite', 'workspace'
         if not cfg.workspace.contains(xy):
             return (f'end-point (x={xy[0]:.3f}, y={xy[1]:.3f}) m outside '
@@ -637,3 +667,8 @@ class SafetySupervisor:
         if self._late_in_row >= cfg.late_cycles:
             return f'{self._late_in_row} late cycles in a row', 'timing'
         return None
+
+
+def _clip(values: list, ranges: tuple) -> list:
+    """np.clip of floats, per joint: each value into its (low, high); NaN stays NaN."""
+    return [lo if x < lo else (hi if x > hi else x) for x, (lo, hi) in zip(values, ranges)]

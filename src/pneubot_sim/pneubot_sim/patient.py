@@ -123,6 +123,8 @@ class Patient:
         self._session_t0 = None      # s, when the first reference came (the session's start)
         self._table = None
         self._arm_target = np.asarray(self.cfg.arm_target_xy_m, dtype=float)
+        # Whether force() reads the end-point and its velocity (else the caller may pass None).
+        self.uses_end_point = self.cfg.kind in TRACKING_KINDS or bool(self.cfg.arm_enabled)
         if self.cfg.kind == 'csv':
             self._table = self._load_csv(self.cfg.csv_path)
         if self.cfg.kind == 'steps':

@@ -80,7 +80,12 @@ class SimCycle:
 
     def integrate(self, now):
         """The last period with the output the safety module chose for it; returns the sample time, s."""
-        f_task = self.patient.force(self.plant.t, self.plant.end_point(), self.plant.end_point_velocity(),
+        # The end-point and its velocity only for a patient that feels them (two model calls a cycle).
+        if self.patient.uses_end_point:
+            endpoint, endpoint_velocity = self.plant.end_point(), self.plant.end_point_velocity()
+        else:
+            endpoint = endpoint_velocity = None
+        f_task = self.patient.force(self.plant.t, endpoint, endpoint_velocity,
                                     self.patient_reference, self.patient_stiffness)
         f_task = f_task + self.f_topic
         self.plant.step_control(self.u_hold, f_task if f_task.any() else None)
@@ -105,8 +110,9 @@ class SimCycle:
         if q is None:
             q = self.velocity.previous
         fresh = samples_fresh(now, [self.last_sample_t], self.safety.config.sensor_timeout_s)
-        endpoint = None if q is None else self.model.fk_planar(q[1], q[2])
-        force = 0.0 if sample is None else float(np.linalg.norm(sample.force_sensor))
+        endpoint = None if q is None else self.model.fk_planar(*q.tolist()[1:3])
+        # |F| as np.linalg.norm computes it for a vector, sqrt(f . f), without its overhead.
+        force = 0.0 if sample is None else math.sqrt(sample.force_sensor.dot(sample.force_sensor))
         # In a sensor gap the velocity is unknown: no damping on a stale estimate (it would drive the arm).
         qd_est = self.velocity.estimate if sample is not None else np.zeros(len(self.joint_names))
         out = self.safety.step(SafetyInputs(now_s=now, q=q, qd_est=qd_est, endpoint_xy=endpoint, force_n=force,
@@ -131,11 +137,13 @@ class SimCycle:
             self.refused_count += 1
             return Refusal('shape', f'refused valve_command: {n} names, {len(voltage)} voltages, '
                                     f'{len(demand_age)} demand ages; expected one of each per joint')
-        # The oldest joint demand governs; np.max (unlike max) lets a NaN age through to the check.
-        age = float(np.max(demand_age)) if len(demand_age) else 0.0
+        # The oldest joint demand governs; a NaN age (which max alone could skip) goes through to the check.
+        ages = [float(a) for a in demand_age]
+        age = (math.nan if any(map(math.isnan, ages)) else max(ages)) if ages else 0.0
+        voltage, names = list(voltage), list(names)
         # A command answers one of this node's samples, stamped on the clock of now: the safety
         # module refuses it first if its stamp is more than timeouts.command old or in the future.
-        verdict = self.safety.on_command(now, stamp_s, list(voltage), age, list(names), stamp_now_s=now)
+        verdict = self.safety.on_command(now, stamp_s, voltage, age, names, stamp_now_s=now)
         if verdict.stale_stamp:
             self.refused_count += 1
             return Refusal('stamp', f'refused valve_command {verdict.reason}')
@@ -143,8 +151,11 @@ class SimCycle:
             # Throttle per kind of refusal: the reason without its numbers (stamps, ages).
             return Refusal(re.sub(r'[-+]?\d+(\.\d+)?', '#', verdict.reason.split(':')[0]),
                            f'refused valve_command: {verdict.reason}')
-        order = {name: i for i, name in enumerate(names)}
-        self.commanded = np.array([voltage[order[j]] for j in self.joint_names])
+        if names == self.joint_names:
+            self.commanded = np.array(voltage)    # already in our order (the servo's usual)
+        else:
+            order = {name: i for i, name in enumerate(names)}
+            self.commanded = np.array([voltage[order[j]] for j in self.joint_names])
         return None
 
     def on_patient_wrench(self, force, frame_id) -> Optional[Refusal]:
