@@ -66,6 +66,7 @@ general controller R u = T r - S y).
 """
 
 import math
+import operator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -600,13 +601,15 @@ class RstController:
         self._r_hist.pop()
         self._y_hist.insert(0, float(measured))
         self._y_hist.pop()
-        v = (sum(c * x for c, x in zip(self._t, self._r_hist))
-             - sum(c * x for c, x in zip(self._s, self._y_hist)))
+        # sum(map(mul, c, x)): the products and the summation of sum(c * x for ...) (so the
+        # same result to the bit), without a generator frame per term.
+        v = (sum(map(operator.mul, self._t, self._r_hist))
+             - sum(map(operator.mul, self._s, self._y_hist)))
         if self.antiwindup:
-            v += sum(c * x for c, x in zip(self._awr_tail, self._w_hist))
-            v -= sum(c * x for c, x in zip(self._ao_tail, self._v_hist))
+            v += sum(map(operator.mul, self._awr_tail, self._w_hist))
+            v -= sum(map(operator.mul, self._ao_tail, self._v_hist))
         else:
-            v -= sum(c * x for c, x in zip(self._r_tail, self._w_hist))
+            v -= sum(map(operator.mul, self._r_tail, self._w_hist))
         u_unsat = v + self._bias
         u = min(max(u_unsat, self.u_min), self.u_max)
         w = (u - self._bias) if self.antiwindup else v

@@ -28,6 +28,7 @@ rule"): in lockstep the demand stamped like the sample, in realtime the newest.
 from __future__ import annotations
 
 import bisect
+import functools
 import math
 from dataclasses import dataclass, field, replace
 from typing import NamedTuple
@@ -161,13 +162,12 @@ class Servo:
         self.model = model
         self.n = len(config.joints)
         idx = {j: i for i, j in enumerate(model.joint_names)}
-        self._idx = [idx[j] for j in config.joints]
+        # An index array, not a list: numpy converts a list index on every use (per sample).
+        self._idx = np.array([idx[j] for j in config.joints], dtype=np.intp)
         self.lower = model.lower[self._idx]
         self.upper = model.upper[self._idx]
         self.k_tau = np.array([model.torque_per_volt(j) for j in config.joints])
-        self.linearisers = [
-            Lineariser(lambda th, j=j: float(model.linearising_gain(j, th))) if config.linearise
-            else Lineariser.identity() for j in config.joints]
+        self.linearisers = self._linearisers(config)
         self._controllers = self._build(config)
         self._dynamics = InverseDynamicsFeedforward(model, config.joints,
                                                     config.dynamics_damping_nm_s_per_rad)
@@ -178,6 +178,12 @@ class Servo:
         self._last_demand = np.zeros(self.n)
 
     # ------------------------------------------------------------------ build
+    def _linearisers(self, cfg):
+        # The model's gain bound to the joint (a partial, not a lambda: one call less per use);
+        # Lineariser.gain takes float() of its result.
+        return [Lineariser(functools.partial(self.model.linearising_gain, j)) if cfg.linearise
+                else Lineariser.identity() for j in cfg.joints]
+
     def _build(self, cfg):
         out = []
         for j in cfg.joints:
@@ -221,9 +227,7 @@ class Servo:
                                                         config.dynamics_damping_nm_s_per_rad)
         self.cfg = config
         self._controllers = new
-        self.linearisers = [
-            Lineariser(lambda th, j=j: float(self.model.linearising_gain(j, th))) if config.linearise
-            else Lineariser.identity() for j in config.joints]
+        self.linearisers = self._linearisers(config)
 
     def reset(self, measured, feedback_v=None):
         """Restart from the measured pose: controllers hold it, starting from ``feedback_v`` (U_des)."""
@@ -262,7 +266,8 @@ class Servo:
         cfg = self.cfg
         q = np.asarray(measured, dtype=float)
         d_raw = np.asarray(demand, dtype=float)
-        d = np.clip(d_raw, self.lower, self.upper)
+        # np.clip's result (NaN passes through both) without its Python-level dispatch.
+        d = np.minimum(np.maximum(d_raw, self.lower), self.upper)
         clamped = d != d_raw
         vel = self._velocity.update(q)
         ff = np.zeros(self.n)
@@ -277,26 +282,32 @@ class Servo:
             ff = ff + self._dynamics.motion_volts(
                 d, zero if demand_velocity is None else demand_velocity,
                 zero if demand_acceleration is None else demand_acceleration)
-        fb = np.zeros(self.n)
-        u_unsat = np.zeros(self.n)
-        u = np.zeros(self.n)
-        lin_clamped = np.zeros(self.n, dtype=bool)
+        fb, u_unsat, u, lin_clamped = [], [], [], []
         lim = cfg.u_limit_v
-        for i, ctl in enumerate(self._controllers):
-            g, _ = self.linearisers[i].gain(q[i])
+        # The per-joint work in Python floats (the same IEEE double operations as on numpy
+        # scalars, without their per-operation cost); the arrays are built once at the end.
+        loop = zip(self._controllers, self.linearisers, q.tolist(), d.tolist(), ff.tolist(),
+                   self._origin.tolist())
+        for ctl, lin, q_i, d_i, ff_i, origin_i in loop:
+            # One gain per joint and sample: the clamp below and the linearising element
+            # (Lineariser.apply) divide by the same g(q_i).
+            g, lin_clamped_i = lin.gain(q_i)
             if isinstance(ctl, (RstController, AdaptiveRst)):
                 # The RST clamp in torque-linear units, less the feed-forward share, so its
                 # anti-windup sees the valves' real saturation.
-                ctl.u_min = min(-lim * g - ff[i], -1e-6)
-                ctl.u_max = max(lim * g - ff[i], 1e-6)
-            res = ctl.update(float(d[i] - self._origin[i]), float(q[i] - self._origin[i]))
-            fb[i] = res.u
-            u_act, lin_clamped[i] = self.linearisers[i].apply(res.u + ff[i], q[i])
-            u_unsat[i] = u_act
-            u[i] = min(max(u_act, -lim), lim)
+                ctl.u_min = min(-lim * g - ff_i, -1e-6)
+                ctl.u_max = max(lim * g - ff_i, 1e-6)
+            res = ctl.update(d_i - origin_i, q_i - origin_i)
+            fb.append(res.u)
+            u_act = float(res.u + ff_i) / g         # Lineariser.apply with this g
+            u_unsat.append(u_act)
+            u.append(min(max(u_act, -lim), lim))
+            lin_clamped.append(lin_clamped_i)
+        fb = np.array(fb, dtype=float)
         self._last_feedback = fb
         self._last_demand = d.copy()
-        return ServoStep(d, q, d - q, vel, fb, ff, u_unsat, u, clamped, lin_clamped)
+        return ServoStep(d, q, d - q, vel, fb, ff, np.array(u_unsat, dtype=float), np.array(u, dtype=float),
+                         clamped, np.array(lin_clamped, dtype=bool))
 
 
 # ---------------------------------------------------------------------------------- demand matching

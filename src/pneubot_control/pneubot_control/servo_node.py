@@ -164,7 +164,8 @@ class ServoNode(Node):
     @staticmethod
     def _ordered(msg, field):
         arr = order_by_name(msg.name, getattr(msg, field), JOINT_NAMES)
-        return arr if arr is not None and np.all(np.isfinite(arr)) else None
+        # The ndarray method, not np.all: the same test without the function's dispatch (per message).
+        return arr if arr is not None and np.isfinite(arr).all() else None
 
     @property
     def latest_demand(self):
@@ -274,8 +275,8 @@ class ServoNode(Node):
         st.output_unsaturated = step.output_unsaturated.tolist()
         st.output = step.output.tolist()
         st.demand_age = [float(age)] * 3
-        st.demand_clamped = [bool(c) for c in step.demand_clamped]
-        st.linearise_clamped = [bool(c) for c in step.linearise_clamped]
+        st.demand_clamped = step.demand_clamped.tolist()          # Python bools, as the field wants
+        st.linearise_clamped = step.linearise_clamped.tolist()
         st.refused_count = self.refusals.count
         self.pub_state.publish(st)
 

@@ -61,10 +61,19 @@ class Linkage:
         for name in ('phi0_rad', 'ref_rad'):
             if not math.isfinite(getattr(self, name)):
                 raise ModelConfigError(f'linkage {name} = {getattr(self, name)!r}: must be finite')
+        # Constants of the per-sample expressions, computed once (the dataclass is frozen, hence
+        # object.__setattr__; they are not fields, so eq, hash and repr are unchanged). Each is
+        # the subexpression Python evaluated first in the original formulas, so every result is
+        # the same to the bit: a**2 + b**2 - 2.0*a*b*cos(phi) groups as (a**2 + b**2) - ((2.0*a)*b)*cos.
+        object.__setattr__(self, '_sq_sum', self.a_m ** 2 + self.b_m ** 2)
+        object.__setattr__(self, '_two_ab', 2.0 * self.a_m * self.b_m)
+        object.__setattr__(self, '_ab', self.a_m * self.b_m)
         if self.torque_arm(self.ref_rad) <= 0.0:
             raise ModelConfigError(
                 f'linkage ref_rad = {self.ref_rad} rad gives a torque arm <= 0: '
                 'choose phi0_rad so that sin(ref_rad + phi0_rad) > 0')
+        # r(ref_rad), the constant denominator of gain().
+        object.__setattr__(self, '_ref_arm', self.torque_arm(float(self.ref_rad)))
 
     # A float angle (the servo's and the sim's per-sample call, several per joint) takes the
     # scalar path in math: the same expressions, without numpy's per-call cost on a scalar.
@@ -72,21 +81,22 @@ class Linkage:
     def length(self, theta):
         """Cylinder length l(theta) in m."""
         if type(theta) is float:
-            return math.sqrt(self.a_m ** 2 + self.b_m ** 2 - 2.0 * self.a_m * self.b_m
-                             * math.cos(theta + self.phi0_rad))
+            return math.sqrt(self._sq_sum - self._two_ab * math.cos(theta + self.phi0_rad))
         phi = np.asarray(theta) + self.phi0_rad
         return np.sqrt(self.a_m ** 2 + self.b_m ** 2 - 2.0 * self.a_m * self.b_m * np.cos(phi))
 
     def torque_arm(self, theta):
         """Torque arm r(theta) = dl/dtheta in m (torque per newton of cylinder force)."""
         if type(theta) is float:
-            return self.a_m * self.b_m * math.sin(theta + self.phi0_rad) / self.length(theta)
+            # length() written out: the servo calls this per joint per sample.
+            phi = theta + self.phi0_rad
+            return self._ab * math.sin(phi) / math.sqrt(self._sq_sum - self._two_ab * math.cos(phi))
         phi = np.asarray(theta) + self.phi0_rad
         return self.a_m * self.b_m * np.sin(phi) / self.length(theta)
 
     def gain(self, theta):
         """Normalised gain g(theta) = r(theta) / r(ref_rad): 1 at the reference angle."""
-        return self.torque_arm(theta) / self.torque_arm(float(self.ref_rad))
+        return self.torque_arm(theta) / self._ref_arm
 
 
 @dataclass(frozen=True)
