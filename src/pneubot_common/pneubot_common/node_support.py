@@ -409,13 +409,19 @@ def _uses_sim_time(node):
 
 
 def _start_profiler():
-    """A running cProfile.Profile when PNEUBOT_PROFILE_DIR names a folder (where the time goes), else None."""
+    """A running cProfile.Profile when PNEUBOT_PROFILE_DIR names a folder (where the time goes), else None.
+
+    It counts the spinning thread's CPU time (``time.thread_time``), not the wall clock, so the
+    executor's own share is its CPU and not its waiting, and a preempted callback is not
+    charged for the time it did not run.
+    """
     folder = os.environ.get(ENV_PROFILE_DIR)
     if not folder:
         return None
     import cProfile
+    import time
     os.makedirs(folder, exist_ok=True)
-    profiler = cProfile.Profile()
+    profiler = cProfile.Profile(time.thread_time)
     profiler.enable()
     return profiler
 
