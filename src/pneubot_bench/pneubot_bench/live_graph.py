@@ -17,8 +17,8 @@ import numpy as np
 from pneubot_bench.results import fmt
 from pneubot_bench.signals import loop_stats, sim_loop_stats
 
-__all__ = ['STOP_SPEC_MS', 'stamp_ns', 'LiveGraph', 'identify_at', 'graph_params_file', 'graph_nodes',
-           'StampLog', 'SimTiming', 'kill_trials', 'timing_run']
+__all__ = ['STOP_SPEC_MS', 'stamp_ns', 'LiveGraph', 'RelayPair', 'identify_at', 'graph_params_file',
+           'graph_nodes', 'StampLog', 'SimTiming', 'kill_trials', 'timing_run']
 
 
 STOP_SPEC_MS = 100.0        # docs/design.md, "Safety": stop within limits.stop_time = 100 ms
@@ -151,6 +151,48 @@ class LiveGraph:
         t = psutil.Process().cpu_times()
         out['bench (this process)'] = t.user + t.system
         return out
+
+
+class RelayPair:
+    """The yardstick of experiment 6: a bare rclpy JointState relay pair at 100 Hz (pneubot_session.relay).
+
+    Two child processes (publisher, subscriber) at normal priority on the default executor, on
+    ROS domain ``domain_id`` (not the graph's: the two never see each other).
+    :meth:`cpu_seconds` is their CPU so far, so a window can be timed against the graph's own.
+    """
+
+    def __init__(self, bench, domain_id, label='relay'):
+        self.bench = bench
+        self.domain_id = int(domain_id)
+        self.label = label
+
+    def __enter__(self):
+        import sys
+
+        from pneubot_session.launcher import Launcher
+        self.log = open(os.path.join(self.bench.logs_dir, f'{self.label}.log'), 'w', encoding='utf-8')
+        self.launch = Launcher(prefix_output=True, out=self.log, realtime=False)
+        env = {'ROS_DOMAIN_ID': str(self.domain_id)}
+        self.procs = [self.launch.start(f'relay_{r}', [sys.executable, '-m', 'pneubot_session.relay', r], env=env)
+                      for r in ('sub', 'pub')]
+        self.started = time.monotonic()
+        return self
+
+    def settle(self, seconds=4.0):
+        """Wait until the pair has run ``seconds`` (start-up and discovery are not part of the figure)."""
+        time.sleep(max(0.0, self.started + seconds - time.monotonic()))
+
+    def cpu_seconds(self):
+        """CPU seconds (user + system) of the two processes so far."""
+        import psutil
+        return sum(sum(psutil.Process(c.pid).cpu_times()[:2]) for c in self.procs)
+
+    def __exit__(self, *exc):
+        try:
+            self.launch.stop_all(grace_s=3.0)
+        finally:
+            self.log.close()
+        return False
 
 
 def identify_at(bench, joint, rate_hz):
@@ -356,8 +398,13 @@ def _page_thread(url, seconds, out):
     return threading.Thread(target=run, name='console-page', daemon=True)
 
 
-def timing_run(bench, rate_hz, duration_s, stop_trials=0, realtime=True, executor=None, tag='', page=False):
-    """The graph at ``rate_hz`` for ``duration_s``; ``page``: with the console and its page open."""
+def timing_run(bench, rate_hz, duration_s, stop_trials=0, realtime=True, executor=None, tag='', page=False,
+               relay=False):
+    """The graph at ``rate_hz`` for ``duration_s``; ``page``: with the console and its page open;
+    ``relay``: a :class:`RelayPair` runs beside it (domain ``bench.domain_id + 1``), timed over the
+    same window (``stats['relay_cpu_pct']``)."""
+    import contextlib
+
     from pneubot_session.launcher import runner_command
     label = f'timing-{rate_hz:g}hz{tag}'
     nodes = graph_nodes(bench, rate_hz, lockstep=False)
@@ -365,7 +412,8 @@ def timing_run(bench, rate_hz, duration_s, stop_trials=0, realtime=True, executo
         port = _free_port()
         nodes['pneubot_console'] = runner_command('run_console.py', '--port', str(port),
                                                   '--sessions', bench.logs_dir)
-    with LiveGraph(bench, label, nodes, realtime=realtime, executor=executor) as g:
+    beside = RelayPair(bench, bench.domain_id + 1, f'{label}-relay') if relay else contextlib.nullcontext()
+    with beside as pair, LiveGraph(bench, label, nodes, realtime=realtime, executor=executor) as g:
         t_up = time.monotonic()
         g.bring_up()
         up_s = time.monotonic() - t_up
@@ -379,12 +427,16 @@ def timing_run(bench, rate_hz, duration_s, stop_trials=0, realtime=True, executo
             viewer = _page_thread(f'http://127.0.0.1:{port}/', duration_s + 4.0, page_stats)
             viewer.start()
             g.watcher.spin_for(3.0)
+        if pair is not None:
+            pair.settle()
         cpu0, w0 = g.cpu_seconds(), time.monotonic()
+        relay0 = pair.cpu_seconds() if pair is not None else None
         sim.active = True
         states_before = len(g.safety)
         g.watcher.spin_for(duration_s)
         sim.active = False
         cpu1, w1 = g.cpu_seconds(), time.monotonic()
+        relay1 = pair.cpu_seconds() if pair is not None else None
         if page:
             viewer.join(timeout=30.0)
         # Then, shorter, the round trip as this process sees it (its own executor delay included).
@@ -398,6 +450,8 @@ def timing_run(bench, rate_hz, duration_s, stop_trials=0, realtime=True, executo
         stats = log.stats(1.0 / rate_hz)
         stats['sim'] = sim.stats(1.0 / rate_hz)
         stats['cpu_pct'] = {n: 100.0 * (cpu1[n] - cpu0[n]) / (w1 - w0) for n in cpu0}
+        if pair is not None:
+            stats['relay_cpu_pct'] = 100.0 * (relay1 - relay0) / (w1 - w0)
         stats['safety_events'] = [{'state': s, 'reason': r} for _, s, r, _ in g.safety[states_before:]]
         stats['bring_up_s'] = up_s
         stats['ok_at_start'] = ok_at_start

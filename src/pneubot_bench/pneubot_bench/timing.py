@@ -2,33 +2,23 @@
 from __future__ import annotations
 
 import math
-import os
-import sys
 import time
 
 from pneubot_bench.context import pyplot, save_figure
-from pneubot_bench.live_graph import GRAPH_NODES, timing_run
+from pneubot_bench.live_graph import GRAPH_NODES, RelayPair, timing_run
 from pneubot_bench.results import Check, Experiment, Row, fmt
 
 __all__ = ['CPU_RATIO_FLOOR', 'exp_timing']
 
 
 def _relay_cpu(bench, seconds):
-    """CPU (% of one core) of a bare rclpy JointState relay pair at 100 Hz (pneubot_session.relay)."""
-    import psutil
-
-    from pneubot_session.launcher import Launcher
-    log = open(os.path.join(bench.logs_dir, 'relay.log'), 'w', encoding='utf-8')
-    with Launcher(prefix_output=True, out=log, realtime=False) as launch:
-        procs = [launch.start(f'relay_{r}', [sys.executable, '-m', 'pneubot_session.relay', r])
-                 for r in ('sub', 'pub')]
-        time.sleep(4.0)                 # start-up and discovery, not part of the figure
-        ps = [psutil.Process(c.pid) for c in procs]
-        c0, w0 = [sum(p.cpu_times()[:2]) for p in ps], time.monotonic()
+    """CPU (% of one core) of a bare rclpy JointState relay pair at 100 Hz alone (:class:`RelayPair`)."""
+    with RelayPair(bench, bench.domain_id + 1) as pair:
+        pair.settle()
+        c0, w0 = pair.cpu_seconds(), time.monotonic()
         time.sleep(seconds)
-        c1, w1 = [sum(p.cpu_times()[:2]) for p in ps], time.monotonic()
-    log.close()
-    return 100.0 * (sum(c1) - sum(c0)) / (w1 - w0)
+        c1, w1 = pair.cpu_seconds(), time.monotonic()
+    return 100.0 * (c1 - c0) / (w1 - w0)
 
 
 RT_P99_FLOOR_MS = 4.0        # round trip at the sim, 100 Hz (docs/design.md, "Runtime")
@@ -128,9 +118,11 @@ def exp_timing(bench):
         page = tag == PAGE_TAG
         bench.say(f'  realtime graph at {rate:g} Hz for {secs:g} s ({how}'
                   + ('; the console running, its page open in headless chromium' if page else '') + ')')
+        # The CPU ratio's runs have the relay pair beside them, timed over the same window: the
+        # machine's speed moved by a third between 5 s windows of one steady graph here.
         res[tag] = timing_run(bench, rate, secs, stop_trials=bench.stop_trials if tag == '100 Hz' else 0,
                                realtime=rt, executor=executor, tag='-page' if page else ('' if rt else '-old'),
-                               page=page)
+                               page=page, relay=tag in ('100 Hz', '100 Hz, old settings'))
         if 'stop_trials' in res[tag]:
             bench.shared['stop_trials'] = res[tag].pop('stop_trials')
     strip = lambda d: {k: (strip(v) if isinstance(v, dict) else v) for k, v in d.items()  # noqa: E731
@@ -144,11 +136,17 @@ def exp_timing(bench):
     if PAGE_TAG in res:
         _page_rows(exp, res['100 Hz'], res[PAGE_TAG])
     graph = {tag: sum(v for n, v in s['cpu_pct'].items() if n in GRAPH_NODES) for tag, s in res.items()}
-    ratio = graph['100 Hz'] / relay if relay > 0 else math.inf
-    exp.rows.append(Row('100 Hz: CPU of the four graph nodes / a bare relay pair (same run)',
-                        f'{fmt(ratio)} ({fmt(graph["100 Hz"], 3)} % / {fmt(relay, 3)} %)'
-                        + (f'; old settings {fmt(graph["100 Hz, old settings"] / relay)}'
-                           if '100 Hz, old settings' in graph and relay > 0 else ''),
+    beside = res['100 Hz'].get('relay_cpu_pct', math.nan)
+    ratio = graph['100 Hz'] / beside if beside > 0 else math.inf
+    alone = graph['100 Hz'] / relay if relay > 0 else math.inf
+    old = ''
+    if '100 Hz, old settings' in graph and res['100 Hz, old settings'].get('relay_cpu_pct', 0.0) > 0:
+        old_beside = res['100 Hz, old settings']['relay_cpu_pct']
+        old = (f'; old settings {fmt(graph["100 Hz, old settings"] / old_beside)} '
+               f'({fmt(graph["100 Hz, old settings"], 3)} % / {fmt(old_beside, 3)} %)')
+    exp.rows.append(Row('100 Hz: CPU of the four graph nodes / a bare relay pair beside them (same window)',
+                        f'{fmt(ratio)} ({fmt(graph["100 Hz"], 3)} % / {fmt(beside, 3)} %; the pair alone, '
+                        f'before the graph: {fmt(relay, 3)} %, {fmt(alone)} x)' + old,
                         f'≤ {CPU_RATIO_FLOOR:g}', Check('graph CPU / relay pair CPU, 100 Hz', ratio, '<=',
                                                       CPU_RATIO_FLOOR, 'x', timing=True)))
     sp = bench.servo_params()
@@ -166,7 +164,11 @@ def exp_timing(bench):
         'relay pair does not have); afterwards, for at most 5 s, it times the commands it receives itself '
         '(its own executor delay included: "through the bench process").')
     exp.notes.append('The relay pair: pneubot_session.relay, a timer publisher and a subscriber that republishes '
-                     'each JointState, rclpy.spin on the default executor, 100 Hz, measured just before the graph.')
+                     'each JointState, rclpy.spin on the default executor, normal priority, 100 Hz, on ROS domain '
+                     f'{bench.domain_id + 1} (the graph\'s + 1). The ratio\'s figure is the pair running beside the '
+                     'graph, timed over the same window, so that both see the same machine: the CPU of one steady '
+                     'graph moved between 27 % and 46 % from one 5 s window to the next here (every node alike, '
+                     'the machine\'s speed). The pair alone, just before the graph, is given beside it.')
     exp.notes.append('At 250 Hz the sim runs a temporary copy of config/sim.yaml with control_rate_hz 250, and the '
                      'servo the pole-placement models of config/servo.yaml converted to 0.004 s by '
                      'pneubot_control.sysid.resample_model (pole_placement.sample_time 0.004), or, where a model '
