@@ -60,12 +60,10 @@ import pinocchio as pin
 import yaml
 
 from pneubot_common.errors import ConfigError
+from pneubot_common.force_model import GRAVITY_WORLD
 from pneubot_description.model import JOINT_NAMES, RobotModel
 
 __all__ = ['PlantConfig', 'Plant', 'SensorSample', 'SimConfigError', 'load_plant_config']
-
-
-_GRAVITY = np.array([0.0, 0.0, -9.80665])   # m/s^2, base_link (z up)
 
 
 class SimConfigError(ConfigError):
@@ -455,7 +453,7 @@ class Plant:
         f = rot_t.dot(self.f_ext_base)
         m = np.array([-self.cfg.handle_offset_m * f[1], self.cfg.handle_offset_m * f[0], 0.0])
         if self.cfg.handle_mass_kg > 0.0:
-            w = rot_t.dot(self.cfg.handle_mass_kg * _GRAVITY)
+            w = rot_t.dot(self.cfg.handle_mass_kg * GRAVITY_WORLD)
             f, m = f + w, m + np.cross(self._handle_com, w)
         if self._calibration_loads is not None:
             forces = self._calibration_loads[0] @ o_ft.rotation          # rows R^T f
