@@ -46,6 +46,9 @@ def _parse(argv):
     p.add_argument('--timing-s', type=float, default=None, help='s of the timing window (default 30, quick 10)')
     p.add_argument('--stop-trials', type=int, default=None, help='kill -9 trials of the servo (default 3, quick 1)')
     p.add_argument('--load-s', type=float, default=None, help='s of the load test, experiment 9 (default 60, quick 30)')
+    p.add_argument('--profile', action='store_true',
+                   help='experiment 6 also runs the 100 Hz graph profiled: where each node\'s CPU goes '
+                        '(executor, publish, messages, numpy, ours); not used by any floor')
     p.add_argument('--domain-id', type=int, default=DEFAULT_DOMAIN_ID,
                    help=f'ROS_DOMAIN_ID of the bench\'s graphs (default {DEFAULT_DOMAIN_ID})')
     return p.parse_args(argv)
@@ -71,7 +74,7 @@ def main(argv=None):
         chosen = _choose(args.only, args.quick)
         bench = Bench(quick=args.quick, out=args.out, seed=args.seed, domain_id=args.domain_id,
                       endurance_s=args.endurance_s, timing_s=args.timing_s, stop_trials=args.stop_trials,
-                      load_s=args.load_s)
+                      load_s=args.load_s, profile=args.profile)
     except BenchError as err:
         print(f'pneubot bench: {err}', file=sys.stderr)
         return 2

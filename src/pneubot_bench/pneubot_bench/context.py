@@ -18,9 +18,10 @@ class Bench:
     """Options, shared objects and the output folder of one run."""
 
     def __init__(self, quick=False, out=None, seed=0, domain_id=DEFAULT_DOMAIN_ID, endurance_s=None,
-                 stop_trials=None, timing_s=None, stream=None, load_s=None):
+                 stop_trials=None, timing_s=None, stream=None, load_s=None, profile=False):
         from pneubot_session.launcher import ROOT
         self.quick = bool(quick)
+        self.profile = bool(profile)    # experiment 6 adds a profiled run: where each node's CPU goes
         self.seed = int(seed)
         self.root = ROOT
         self.started = datetime.datetime.now(datetime.timezone.utc)

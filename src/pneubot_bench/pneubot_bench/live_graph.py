@@ -35,8 +35,9 @@ class LiveGraph:
     ROS domain (``ROS_DOMAIN_ID`` of the bench process, set by :func:`pneubot_bench.cli.main`).
     """
 
-    def __init__(self, bench, label, nodes, realtime=True, executor=None):
+    def __init__(self, bench, label, nodes, realtime=True, executor=None, env=None):
         self.bench = bench
+        self.env = dict(env or {})   # added to every node's environment
         self.label = label
         self.nodes = dict(nodes)
         self.realtime = realtime    # the control processes at SCHED_FIFO (docs/design.md, "Runtime")
@@ -54,7 +55,7 @@ class LiveGraph:
         self.log = open(os.path.join(self.bench.logs_dir, f'{self.label}.log'), 'w', encoding='utf-8')
         self.launch = Launcher(prefix_output=True, out=self.log, realtime=self.realtime, executor=self.executor)
         for name, argv in self.nodes.items():
-            self.launch.start(name, argv)
+            self.launch.start(name, argv, env=self.env)
         self.context = Context()
         rclpy.init(context=self.context, args=['--ros-args', '--disable-rosout-logs'])
         self.watcher = GraphWatcher('bench_watcher', context=self.context)
@@ -137,6 +138,20 @@ class LiveGraph:
         reason = self.safety[-1][2] if self.safety else 'no /safety/status'
         self.notes.append(f'the safety latch did not stay OK for {hold_s:g} s: {reason}')
         return False
+
+    def thread_cpu_seconds(self):
+        """CPU seconds so far of each child's main thread (the one that spins) and of its other
+        threads together (the middleware's), by node name: ``{'main': s, 'others': s}``."""
+        import psutil
+        out = {}
+        for name, child in self.launch.children.items():
+            try:
+                threads = psutil.Process(child.pid).threads()
+            except psutil.Error:
+                continue
+            main = sum(t.user_time + t.system_time for t in threads if t.id == child.pid)
+            out[name] = {'main': main, 'others': sum(t.user_time + t.system_time for t in threads) - main}
+        return out
 
     def cpu_seconds(self):
         """CPU seconds (user + system) so far of each child process, by node name."""
@@ -399,10 +414,11 @@ def _page_thread(url, seconds, out):
 
 
 def timing_run(bench, rate_hz, duration_s, stop_trials=0, realtime=True, executor=None, tag='', page=False,
-               relay=False):
+               relay=False, profile_dir=None):
     """The graph at ``rate_hz`` for ``duration_s``; ``page``: with the console and its page open;
     ``relay``: a :class:`RelayPair` runs beside it (domain ``bench.domain_id + 1``), timed over the
-    same window (``stats['relay_cpu_pct']``)."""
+    same window (``stats['relay_cpu_pct']``); ``profile_dir``: every node writes its profile there
+    (``PNEUBOT_PROFILE_DIR``) and the per-thread CPU of the window is kept (``stats['threads']``)."""
     import contextlib
 
     from pneubot_session.launcher import runner_command
@@ -413,7 +429,8 @@ def timing_run(bench, rate_hz, duration_s, stop_trials=0, realtime=True, executo
         nodes['pneubot_console'] = runner_command('run_console.py', '--port', str(port),
                                                   '--sessions', bench.logs_dir)
     beside = RelayPair(bench, bench.domain_id + 1, f'{label}-relay') if relay else contextlib.nullcontext()
-    with beside as pair, LiveGraph(bench, label, nodes, realtime=realtime, executor=executor) as g:
+    env = {'PNEUBOT_PROFILE_DIR': profile_dir} if profile_dir else None
+    with beside as pair, LiveGraph(bench, label, nodes, realtime=realtime, executor=executor, env=env) as g:
         t_up = time.monotonic()
         g.bring_up()
         up_s = time.monotonic() - t_up
@@ -429,6 +446,7 @@ def timing_run(bench, rate_hz, duration_s, stop_trials=0, realtime=True, executo
             g.watcher.spin_for(3.0)
         if pair is not None:
             pair.settle()
+        threads0 = g.thread_cpu_seconds() if profile_dir else None
         cpu0, w0 = g.cpu_seconds(), time.monotonic()
         relay0 = pair.cpu_seconds() if pair is not None else None
         sim.active = True
@@ -437,6 +455,10 @@ def timing_run(bench, rate_hz, duration_s, stop_trials=0, realtime=True, executo
         sim.active = False
         cpu1, w1 = g.cpu_seconds(), time.monotonic()
         relay1 = pair.cpu_seconds() if pair is not None else None
+        if profile_dir:
+            threads1 = g.thread_cpu_seconds()
+            stats_threads = {n: {k: 100.0 * (threads1[n][k] - threads0[n][k]) / (w1 - w0) for k in threads1[n]}
+                             for n in threads1 if n in threads0}
         if page:
             viewer.join(timeout=30.0)
         # Then, shorter, the round trip as this process sees it (its own executor delay included).
@@ -452,6 +474,8 @@ def timing_run(bench, rate_hz, duration_s, stop_trials=0, realtime=True, executo
         stats['cpu_pct'] = {n: 100.0 * (cpu1[n] - cpu0[n]) / (w1 - w0) for n in cpu0}
         if pair is not None:
             stats['relay_cpu_pct'] = 100.0 * (relay1 - relay0) / (w1 - w0)
+        if profile_dir:
+            stats['threads'] = stats_threads     # % of one core: the spinning (main) thread, the others
         stats['safety_events'] = [{'state': s, 'reason': r} for _, s, r, _ in g.safety[states_before:]]
         stats['bring_up_s'] = up_s
         stats['ok_at_start'] = ok_at_start

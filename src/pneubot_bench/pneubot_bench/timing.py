@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import os
 import time
 
 from pneubot_bench.context import pyplot, save_figure
@@ -98,6 +99,32 @@ def _page_rows(exp, base, with_page):
                         '0', Check('missed samples with a console page open', missed1, '<=', 0, '', timing=True)))
 
 
+PROFILED_TAG = '100 Hz, profiled'
+
+
+def _profile_rows(exp, stats, folder):
+    """One row per graph node: its threads' CPU and the split of its spinning thread's (profile_split)."""
+    from pneubot_bench.profile_split import split
+    for name in GRAPH_NODES:
+        path = os.path.join(folder, f'{name}.prof')
+        threads = stats.get('threads', {}).get(name)
+        if not os.path.exists(path) or threads is None:
+            exp.rows.append(Row(f'{PROFILED_TAG}: where {name}\'s CPU goes', 'no profile written', ''))
+            continue
+        parts, total = split(path)
+        shares = ', '.join(f'{k} {100.0 * v / total:.0f} %' for k, v in parts.items()
+                           if total > 0 and v > 0.005 * total)
+        exp.rows.append(Row(f'{PROFILED_TAG}: where {name}\'s CPU goes (% of one core; shares of its spinning '
+                            'thread)', f'spinning thread {fmt(threads["main"], 2)}, other threads '
+                            f'{fmt(threads["others"], 2)}; {shares}', ''))
+    exp.notes.append(f'{PROFILED_TAG} (--profile): the graph again, each node profiled on its spinning thread\'s '
+                     'CPU clock (PNEUBOT_PROFILE_DIR, the profiles in profiles/); cProfile adds to every Python '
+                     'call, so the Python shares are over-stated. "executor" is rclpy\'s C++ executor with the '
+                     'take and conversion of each message it delivers; "publish" the conversion, serialisation '
+                     'and UDP sends; "messages" the message classes\' Python; "ours" this project\'s code '
+                     '(pneubot_bench.profile_split).')
+
+
 def exp_timing(bench):
     """Experiment 6: realtime graph timing at 100 Hz (and 250 Hz in the full run), each node its own process."""
     exp = Experiment(6, 'Timing of the live graph (realtime, one process per node)')
@@ -112,6 +139,8 @@ def exp_timing(bench):
     if not bench.quick:
         runs += [('250 Hz', 250.0, TIMING_250_S, True, None),
                  ('100 Hz, old settings', 100.0, bench.timing_s, False, 'default')]
+    if bench.profile:
+        runs += [(PROFILED_TAG, 100.0, bench.timing_s, True, None)]
     res = {}
     for tag, rate, secs, rt, executor in runs:
         how = 'events executor, SCHED_FIFO' if rt else 'default executor, normal priority'
@@ -122,7 +151,8 @@ def exp_timing(bench):
         # machine's speed moved by a third between 5 s windows of one steady graph here.
         res[tag] = timing_run(bench, rate, secs, stop_trials=bench.stop_trials if tag == '100 Hz' else 0,
                                realtime=rt, executor=executor, tag='-page' if page else ('' if rt else '-old'),
-                               page=page, relay=tag in ('100 Hz', '100 Hz, old settings'))
+                               page=page, relay=tag in ('100 Hz', '100 Hz, old settings'),
+                               profile_dir=os.path.join(bench.out, 'profiles') if tag == PROFILED_TAG else None)
         if 'stop_trials' in res[tag]:
             bench.shared['stop_trials'] = res[tag].pop('stop_trials')
     strip = lambda d: {k: (strip(v) if isinstance(v, dict) else v) for k, v in d.items()  # noqa: E731
@@ -132,7 +162,10 @@ def exp_timing(bench):
     if 250.0 in bench.shared.get('models', {}):
         exp.data['models_250hz'] = bench.shared['models'][250.0]
     for tag, rate, _, rt, _ in runs:
-        _timing_rows(exp, tag, res[tag], rate, floors=rt)
+        if tag == PROFILED_TAG:
+            _profile_rows(exp, res[tag], os.path.join(bench.out, 'profiles'))
+        else:
+            _timing_rows(exp, tag, res[tag], rate, floors=rt)
     if PAGE_TAG in res:
         _page_rows(exp, res['100 Hz'], res[PAGE_TAG])
     graph = {tag: sum(v for n, v in s['cpu_pct'].items() if n in GRAPH_NODES) for tag, s in res.items()}
@@ -179,6 +212,8 @@ def exp_timing(bench):
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for tag, s in res.items():
+        if tag == PROFILED_TAG:
+            continue            # its timing is the profiler's as much as the graph's
         sim = s.get('sim', {})
         if sim.get('round_trip_all_ms'):
             axes[0].hist(sim['round_trip_all_ms'], bins=80, histtype='step', label=tag, density=True)
