@@ -162,8 +162,9 @@ def deadband(force_n, width_n):
     """
     f = np.asarray(force_n, dtype=float)
     if width_n == 0.0:
-        # sign(f) max(|f|, 0) is f itself (a product by +-1 or 0 is exact): the per-sample default, off.
-        return f.copy()
+        # sign(f) max(|f|, 0) is f itself (a product by +-1 is exact) with -0 as +0, as f + 0 gives
+        # (a scalar for a scalar): the per-sample default, off.
+        return f + 0.0
     return np.sign(f) * np.maximum(np.abs(f) - float(width_n), 0.0)
 
 

@@ -161,3 +161,13 @@ def test_deadband_is_continuous_and_shifts_by_its_width(dt_s):
     cond = ForceConditioner(dt_s, deadband_n=width)
     np.testing.assert_allclose(cond.update([0.6, -2.5]), [0.0, -1.5])
     np.testing.assert_allclose(cond.update([1.2, -1.0]), [0.2, 0.0])
+
+
+def test_deadband_off_is_the_formula_to_the_bit():
+    # Width 0 takes a short path; it must give what sign(f) max(|f| - 0, 0) gives, signed zeros
+    # and the scalar case included.
+    f = np.array([-0.0, 0.0, 1e-300, -2.5, 7.0])
+    out = deadband(f, 0.0)
+    ref = np.sign(f) * np.maximum(np.abs(f) - 0.0, 0.0)
+    assert out.tobytes() == ref.tobytes() and out is not f
+    assert not np.signbit(deadband(-0.0, 0.0)) and np.ndim(deadband(-3.0, 0.0)) == 0

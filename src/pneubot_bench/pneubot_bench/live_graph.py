@@ -17,7 +17,7 @@ import numpy as np
 from pneubot_bench.results import fmt
 from pneubot_bench.signals import loop_stats, sim_loop_stats
 
-__all__ = ['STOP_SPEC_MS', 'stamp_ns', 'LiveGraph', 'RelayPair', 'identify_at', 'graph_params_file',
+__all__ = ['STOP_SPEC_MS', 'stamp_ns', 'LiveGraph', 'RelayPair', 'relay_domain', 'identify_at', 'graph_params_file',
            'graph_nodes', 'StampLog', 'SimTiming', 'kill_trials', 'timing_run']
 
 
@@ -168,6 +168,11 @@ class LiveGraph:
         return out
 
 
+def relay_domain(bench):
+    """The relay pair's ROS domain: the bench's + 1 (- 1 from the last valid id, 232)."""
+    return bench.domain_id + 1 if bench.domain_id < 232 else bench.domain_id - 1
+
+
 class RelayPair:
     """The yardstick of experiment 6: a bare rclpy JointState relay pair at 100 Hz (pneubot_session.relay).
 
@@ -188,8 +193,12 @@ class RelayPair:
         self.log = open(os.path.join(self.bench.logs_dir, f'{self.label}.log'), 'w', encoding='utf-8')
         self.launch = Launcher(prefix_output=True, out=self.log, realtime=False)
         env = {'ROS_DOMAIN_ID': str(self.domain_id)}
-        self.procs = [self.launch.start(f'relay_{r}', [sys.executable, '-m', 'pneubot_session.relay', r], env=env)
-                      for r in ('sub', 'pub')]
+        try:
+            self.procs = [self.launch.start(f'relay_{r}', [sys.executable, '-m', 'pneubot_session.relay', r],
+                                            env=env) for r in ('sub', 'pub')]
+        except BaseException:
+            self.__exit__()          # the one already started goes too
+            raise
         self.started = time.monotonic()
         return self
 
@@ -428,7 +437,7 @@ def timing_run(bench, rate_hz, duration_s, stop_trials=0, realtime=True, executo
         port = _free_port()
         nodes['pneubot_console'] = runner_command('run_console.py', '--port', str(port),
                                                   '--sessions', bench.logs_dir)
-    beside = RelayPair(bench, bench.domain_id + 1, f'{label}-relay') if relay else contextlib.nullcontext()
+    beside = RelayPair(bench, relay_domain(bench), f'{label}-relay') if relay else contextlib.nullcontext()
     env = {'PNEUBOT_PROFILE_DIR': profile_dir} if profile_dir else None
     with beside as pair, LiveGraph(bench, label, nodes, realtime=realtime, executor=executor, env=env) as g:
         t_up = time.monotonic()

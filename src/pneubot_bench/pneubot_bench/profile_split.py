@@ -10,12 +10,14 @@ own time (``tottime``) into:
 * ``take``: the cycles' own takes of queued messages (:func:`pneubot_common.node_support.drain`);
 * ``messages``: the generated message classes' Python (``__init__``, field setters);
 * ``rclpy``: the rest of rclpy's Python (clocks, times, the publisher's wrapper);
-* ``numpy``: numpy's Python and C functions, pinocchio's;
-* ``ours``: this project's Python;
+* ``numpy``: numpy's Python functions and the C methods cProfile sees (``reduce``, ``dot``);
+* ``ours``: this project's Python, with the numpy operators and ufuncs (``a - b``, ``np.sqrt``)
+  and the pinocchio calls made from it: cProfile does not record those as calls of their own;
 * ``other``: the interpreter's built-ins (math, time, list and dict methods), whoever called them.
 
 cProfile adds its own cost to every Python call, so the Python shares are over-stated against the
-C++ ones: read the split as where to look, not as a budget.
+C++ ones; the profile covers the node's whole spin (start-up and shutdown too). Read the split as
+where to look, not as a budget.
 """
 from __future__ import annotations
 

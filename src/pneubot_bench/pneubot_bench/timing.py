@@ -3,10 +3,11 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
 import time
 
 from pneubot_bench.context import pyplot, save_figure
-from pneubot_bench.live_graph import GRAPH_NODES, RelayPair, timing_run
+from pneubot_bench.live_graph import GRAPH_NODES, RelayPair, relay_domain, timing_run
 from pneubot_bench.results import Check, Experiment, Row, fmt
 
 __all__ = ['CPU_RATIO_FLOOR', 'exp_timing']
@@ -14,7 +15,7 @@ __all__ = ['CPU_RATIO_FLOOR', 'exp_timing']
 
 def _relay_cpu(bench, seconds):
     """CPU (% of one core) of a bare rclpy JointState relay pair at 100 Hz alone (:class:`RelayPair`)."""
-    with RelayPair(bench, bench.domain_id + 1) as pair:
+    with RelayPair(bench, relay_domain(bench)) as pair:
         pair.settle()
         c0, w0 = pair.cpu_seconds(), time.monotonic()
         time.sleep(seconds)
@@ -118,11 +119,12 @@ def _profile_rows(exp, stats, folder):
                             'thread)', f'spinning thread {fmt(threads["main"], 2)}, other threads '
                             f'{fmt(threads["others"], 2)}; {shares}', ''))
     exp.notes.append(f'{PROFILED_TAG} (--profile): the graph again, each node profiled on its spinning thread\'s '
-                     'CPU clock (PNEUBOT_PROFILE_DIR, the profiles in profiles/); cProfile adds to every Python '
-                     'call, so the Python shares are over-stated. "executor" is rclpy\'s C++ executor with the '
-                     'take and conversion of each message it delivers; "publish" the conversion, serialisation '
-                     'and UDP sends; "messages" the message classes\' Python; "ours" this project\'s code '
-                     '(pneubot_bench.profile_split).')
+                     'CPU clock (PNEUBOT_PROFILE_DIR, the profiles in profiles/, over the whole spin); cProfile '
+                     'adds to every Python call, so the Python shares are over-stated, and it does not see numpy '
+                     'operators, ufuncs or pinocchio calls apart from the code that makes them ("ours"). '
+                     '"executor" is rclpy\'s C++ executor with the take and conversion of each message it '
+                     'delivers; "publish" the conversion, serialisation and UDP sends; "messages" the message '
+                     'classes\' Python; "other" built-ins (pneubot_bench.profile_split).')
 
 
 def exp_timing(bench):
@@ -141,6 +143,7 @@ def exp_timing(bench):
                  ('100 Hz, old settings', 100.0, bench.timing_s, False, 'default')]
     if bench.profile:
         runs += [(PROFILED_TAG, 100.0, bench.timing_s, True, None)]
+        shutil.rmtree(os.path.join(bench.out, 'profiles'), ignore_errors=True)   # no earlier run's profile
     res = {}
     for tag, rate, secs, rt, executor in runs:
         how = 'events executor, SCHED_FIFO' if rt else 'default executor, normal priority'
@@ -198,10 +201,10 @@ def exp_timing(bench):
         '(its own executor delay included: "through the bench process").')
     exp.notes.append('The relay pair: pneubot_session.relay, a timer publisher and a subscriber that republishes '
                      'each JointState, rclpy.spin on the default executor, normal priority, 100 Hz, on ROS domain '
-                     f'{bench.domain_id + 1} (the graph\'s + 1). The ratio\'s figure is the pair running beside the '
-                     'graph, timed over the same window, so that both see the same machine: the CPU of one steady '
-                     'graph moved between 27 % and 46 % from one 5 s window to the next here (every node alike, '
-                     'the machine\'s speed). The pair alone, just before the graph, is given beside it.')
+                     f'{relay_domain(bench)} (next to the graph\'s). The ratio\'s figure is the pair running '
+                     'beside the graph, timed over the same window, so that both see the same machine: the CPU of '
+                     'one steady graph moved between 27 % and 46 % from one 5 s window to the next here (every '
+                     'node alike, the machine\'s speed). The pair alone, just before the graph, is given beside it.')
     exp.notes.append('At 250 Hz the sim runs a temporary copy of config/sim.yaml with control_rate_hz 250, and the '
                      'servo the pole-placement models of config/servo.yaml converted to 0.004 s by '
                      'pneubot_control.sysid.resample_model (pole_placement.sample_time 0.004), or, where a model '

@@ -46,9 +46,13 @@ from pneubot_common.errors import ConfigError
 __all__ = ['STANDARD_GRAVITY', 'GRAVITY_WORLD', 'ForceModelError', 'SensorLoadModel', 'CalibrationInUse',
            'load_force_calibration', 'force_calibration_section', 'SECTION']
 
-# The one value of g in the code (the driver's calibration, the simulator's handle and loads, the bench).
+# The one value of g of the force side (the driver's calibration, the simulator's handle and loads,
+# the bench). The arm's dynamics (pinocchio's model: the simulator, the servo's gravity
+# compensation, the safety module's hold voltage) use pinocchio's default, 9.81: the shipped
+# servo models were identified on that simulator (docs/faults.md, "Found and left").
 STANDARD_GRAVITY = 9.80665                                   # m/s^2
 GRAVITY_WORLD = np.array([0.0, 0.0, -STANDARD_GRAVITY])     # m/s^2 in base_link (z up)
+GRAVITY_WORLD.setflags(write=False)                          # shared by every importer: read-only
 SECTION = 'force_calibration'
 _NODE = 'pneubot_admittance'
 

@@ -170,12 +170,13 @@ class Launcher:
         return child.returncode
 
     def stop_all(self, grace_s=None, first=()):
-        """Stop every child, in reverse start order, within about ``grace_s`` in total.
+        """Stop every child, in reverse start order: the others together within about ``grace_s``.
 
-        ``first``: names of children stopped, one by one and each waited for (``grace_s`` each),
-        before the others: the observers (a recorder, a console), so a recording closes while the
-        graph still runs and does not end with the graph's own shutdown (a servo gone before the
-        sim latches "no valve command" in the sim's last samples).
+        ``first``: names of children stopped one by one, each waited for (``grace_s`` each, then
+        SIGKILL), before the others, so the whole takes up to (len(first) + 1) x ``grace_s``: the
+        observers (a recorder, a console), so a recording closes while the graph still runs and
+        does not end with the graph's own shutdown (a servo gone before the sim latches "no valve
+        command" in the sim's last samples).
         """
         grace = self.grace_s if grace_s is None else grace_s
         for name in first:

@@ -562,10 +562,13 @@ class SafetySupervisor:
 
     def _angles(self, q: Any) -> Optional[np.ndarray]:
         """``q`` as a float array if it is one finite angle per joint, else None (the reading failed)."""
-        if q is None:
+        if q is None or np.shape(q) != (self._n,):
             return None
-        q = np.asarray(q, dtype=float)
-        if q.shape != (self._n,) or not all(map(math.isfinite, q.tolist())):
+        try:
+            q = np.asarray(q, dtype=float)
+        except (TypeError, ValueError):
+            return None          # not numbers: the reading failed (latches, never raises)
+        if not all(map(math.isfinite, q.tolist())):
             return None
         return q
 

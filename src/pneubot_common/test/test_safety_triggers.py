@@ -267,3 +267,13 @@ def test_each_transition_reported_once_in_events():
     assert events[0].reason == 'reset; cleared: not started'
     assert events[1].time_s == pytest.approx(0.05)
     assert sum(1 for o in outs if o.events) == 2
+
+
+def test_an_angle_reading_that_is_not_numbers_latches_and_a_reset_refuses_it():
+    # Strings in place of angles (a broken driver): the supervisor latches with the reason and
+    # refuses the reset; it never raises out of the control cycle.
+    rig = Rig().start()
+    trigger_and_check(rig, 12, 'joint angle reading failed', 'sensors',
+                      u_float=np.zeros(3), q=['a', 'b', 'c'], endpoint_xy=None)
+    ok, reason = rig.sup.reset(rig.inputs(q=['a', 'b', 'c']))
+    assert not ok and 'joint angle reading failed' in reason
