@@ -179,7 +179,11 @@ def test_kill_9_of_the_recorder_leaves_readable_splits_and_a_recoverable_last(la
           f'/joint_states {len(js)} samples {js[0]:.2f}..{js[-1]:.2f} s, missing {missing}, repeated {repeated}; '
           f'lockstep at {rate:.1f} x real time: the lost tail is {(t_kill - js[-1]) / rate:.2f} s of wall time')
     assert len(complete) >= 3 and all(n > 0 for n in per_split)
-    assert open_ones == [dirs[-1]] and result.path == dirs[-1] and result.message_count > 0
+    assert open_ones == [dirs[-1]] and result.path == dirs[-1]
+    # The open split holds what was flushed before the kill: it is empty only when the kill came
+    # before its first flush (0.26 s of wall time after the split began, once in a clean-clone run),
+    # and then everything since the last complete split is the lost tail bounded below.
+    assert result.message_count > 0 or (t_kill - js[-1]) / rate <= 0.75, (result.summary(), t_kill, js[-1])
     assert len(all_dirs) == len(dirs)
     assert (missing, repeated) == (0, 0)
     # Lost at most the unflushed tail: the writer flushes every flush_s = 0.2 s of wall time, which in
