@@ -59,8 +59,11 @@ class ScriptedDemand:
 @pytest.mark.parametrize('controller', ['pid', 'pole_placement'])
 def test_lockstep_joint3_step_settles(launcher, ros_context, controller):
     launcher.start('sim', runner_command('run_sim.py', '--ros-args', '-p', 'clock_mode:=lockstep'))
+    # lockstep_wait_s 5 s: the demands come from this test's process, which a full clean-clone run
+    # once held up past the default 0.5 s (one command answered with a demand 20 ms old); the
+    # fallback itself is another test's.
     launcher.start('servo', runner_command('run_servo.py', '--ros-args', '-p', 'use_sim_time:=true',
-                                           '-p', f'controller:={controller}'))
+                                           '-p', f'controller:={controller}', '-p', 'lockstep_wait_s:=5.0'))
     w = GraphWatcher('test_servo_node', context=ros_context)
     try:
         script = ScriptedDemand(w)
