@@ -190,7 +190,8 @@ def main(argv=None):
             rclpy.try_shutdown()
             t0 = time.monotonic()
             # The recorder and the console first: a recording ends with the session, not the shutdown.
-            codes = launch.stop_all(grace_s=1.5, first=('pneubot_recorder', 'pneubot_console'))
+            codes = launch.stop_all(grace_s=1.5, first=('pneubot_recorder', 'pneubot_console'),
+                                   first_grace_s=5.0)
             print(f'pneubot up: stopped {len(codes)} node(s) in {time.monotonic() - t0:.2f} s',
                   flush=True)
     return rc

@@ -169,19 +169,20 @@ class Launcher:
             child.proc.wait(timeout=5.0)
         return child.returncode
 
-    def stop_all(self, grace_s=None, first=()):
+    def stop_all(self, grace_s=None, first=(), first_grace_s=None):
         """Stop every child, in reverse start order: the others together within about ``grace_s``.
 
-        ``first``: names of children stopped one by one, each waited for (``grace_s`` each, then
-        SIGKILL), before the others, so the whole takes up to (len(first) + 1) x ``grace_s``: the
-        observers (a recorder, a console), so a recording closes while the graph still runs and
-        does not end with the graph's own shutdown (a servo gone before the sim latches "no valve
-        command" in the sim's last samples).
+        ``first``: names of children stopped one by one, each waited for (``first_grace_s`` each,
+        default ``grace_s``, then SIGKILL), before the others: the observers (a recorder, a
+        console), so a recording closes while the graph still runs and does not end with the
+        graph's own shutdown (a servo gone before the sim latches "no valve command" in the sim's
+        last samples). The whole takes up to len(first) x ``first_grace_s`` + ``grace_s``.
         """
         grace = self.grace_s if grace_s is None else grace_s
+        grace_first = grace if first_grace_s is None else first_grace_s
         for name in first:
             if name in self.children:
-                self.stop(name, grace_s=grace)
+                self.stop(name, grace_s=grace_first)
         running = [c for c in reversed(list(self.children.values())) if c.returncode is None]
         for child in running:
             try:

@@ -208,11 +208,9 @@ def demo(argv):
         finally:
             watcher.close()
             rclpy.try_shutdown()
-            if has_recorder:
-                # The session ends with the therapy: the recorder closes before the graph stops, so
-                # the stop a servo that exits before the sim latches is not in the session's bag.
-                launch.stop('pneubot_recorder', grace_s=5.0)
-            launch.stop_all(grace_s=3.0)
+            # The session ends with the therapy: the recorder closes (up to 5 s) before the graph
+            # stops, so the stop a servo that exits before the sim latches is not in the bag.
+            launch.stop_all(grace_s=3.0, first=('pneubot_recorder',), first_grace_s=5.0)
             log.close()
     if not has_recorder:
         print('pneubot demo: no recorder (scripts/run_recorder.py is missing): no bag, no report', file=sys.stderr)
