@@ -97,7 +97,21 @@ class Lineariser:
             guard value was used instead.
         """
         g, clamped = self.gain(theta_rad)
-        return float(u_des) / g, clamped
+        return self.divide(u_des, g), clamped
+
+    @staticmethod
+    def divide(u_des, g):
+        """Return ``u_des / g`` (V): :meth:`apply` with the gain :meth:`gain` already gave.
+
+        For a caller that needs the same guarded gain twice in one sample (the servo's RST clamp
+        and the valve command), so the angle is looked up once.
+
+        >>> lin = Lineariser(lambda theta: 1.0 + 0.5 * theta)
+        >>> g, clamped = lin.gain(1.0)
+        >>> Lineariser.divide(1.0, g) == lin.apply(1.0, 1.0)[0]
+        True
+        """
+        return float(u_des) / g
 
 
 def feedforward_volts(tau_ex_nm, torque_per_volt_nm_per_v):

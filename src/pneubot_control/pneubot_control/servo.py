@@ -290,7 +290,7 @@ class Servo:
                    self._origin.tolist())
         for ctl, lin, q_i, d_i, ff_i, origin_i in loop:
             # One gain per joint and sample: the clamp below and the linearising element
-            # (Lineariser.apply) divide by the same g(q_i).
+            # use the same guarded g(q_i).
             g, lin_clamped_i = lin.gain(q_i)
             if isinstance(ctl, (RstController, AdaptiveRst)):
                 # The RST clamp in torque-linear units, less the feed-forward share, so its
@@ -299,7 +299,7 @@ class Servo:
                 ctl.u_max = max(lim * g - ff_i, 1e-6)
             res = ctl.update(d_i - origin_i, q_i - origin_i)
             fb.append(res.u)
-            u_act = float(res.u + ff_i) / g         # Lineariser.apply with this g
+            u_act = lin.divide(res.u + ff_i, g)
             u_unsat.append(u_act)
             u.append(min(max(u_act, -lim), lim))
             lin_clamped.append(lin_clamped_i)
