@@ -89,6 +89,25 @@ class VelocityEstimator:
         self.previous_t_s = None
         self._stamped = False          # from_cutoff(stamped=True): any cut-off > 0 (with_cutoff keeps it)
 
+    @property
+    def estimate(self):
+        return self._estimate
+
+    @estimate.setter
+    def estimate(self, value):
+        # Always a new array of n_joints floats: a scalar set by hand (``estimate = 0``) is
+        # broadcast here, so update has one form to work on.
+        self._estimate = np.array(np.broadcast_to(np.asarray(value, dtype=float), (self.n_joints,)))
+
+    @property
+    def previous(self):
+        return self._previous
+
+    @previous.setter
+    def previous(self, value):
+        # As ``estimate``: n_joints floats (or None), so update can take them as they are.
+        self._previous = None if value is None else np.array(value, dtype=float).reshape(self.n_joints)
+
     @classmethod
     def from_cutoff(cls, cutoff_hz, dt_s, n_joints, stamped=False):
         """The estimator whose low-pass has the cut-off ``cutoff_hz``, Hz.
@@ -131,29 +150,24 @@ class VelocityEstimator:
         if q.shape != (self.n_joints,):
             raise ValueError(f'velocity estimate: {q.size} angles for {self.n_joints} joints')
         if t_s is None:
-            est = self.estimate
-            if self.previous is not None and np.shape(est) != q.shape:
-                # An estimate set by hand to a scalar (``estimate = 0``): the array form broadcasts it.
-                self.estimate = self._keep * est + self.gain * (q - self.previous) / self.dt_s
-            elif self.previous is not None:
+            if self._previous is not None:
                 # Element by element in floats (numpy on a few angles costs more than the arithmetic):
                 # the same operations, in the same order, as keep * estimate + gain * (q - previous) / dt.
                 keep, gain, dt = self._keep, self.gain, self.dt_s
-                self.estimate = np.array([keep * e + gain * (x - p) / dt for e, x, p in
-                                          zip(np.asarray(est, dtype=float).tolist(), q.tolist(),
-                                              np.asarray(self.previous, dtype=float).tolist())])
-            self.previous, self.previous_t_s = q, None
-            return self.estimate
+                self._estimate = np.array([keep * e + gain * (x - p) / dt for e, x, p in
+                                           zip(self._estimate.tolist(), q.tolist(), self._previous.tolist())])
+            self._previous, self.previous_t_s = q, None
+            return self._estimate
         t_s = float(t_s)
-        if self.previous is not None and self.previous_t_s is not None and t_s > self.previous_t_s:
+        if self._previous is not None and self.previous_t_s is not None and t_s > self.previous_t_s:
             dt = t_s - self.previous_t_s
             a = 1.0 - math.exp(-2.0 * math.pi * self.cutoff_hz * dt)
-            self.estimate = self.estimate + a * ((q - self.previous) / dt - self.estimate)
-        self.previous, self.previous_t_s = q, t_s
-        return self.estimate
+            self._estimate = self._estimate + a * ((q - self._previous) / dt - self._estimate)
+        self._previous, self.previous_t_s = q, t_s
+        return self._estimate
 
     def reset(self, q=None, t_s=None):
         """Restart: zero estimate; ``q`` (rad), if given, is the previous sample, taken at ``t_s`` (s)."""
-        self.estimate = np.zeros(self.n_joints)
+        self._estimate = np.zeros(self.n_joints)
         self.previous = None if q is None else np.array(q, dtype=float)
         self.previous_t_s = None if q is None or t_s is None else float(t_s)

@@ -86,6 +86,24 @@ def test_reset_zeroes_the_estimate_and_takes_the_pose():
     np.testing.assert_array_equal(est.update([3.0, 3.0]), [0.0, 0.0])
 
 
+def test_an_estimate_and_pose_set_by_hand_are_the_reset_they_stand_for():
+    # ``estimate = 0`` and ``previous = [...]`` (a list) act as reset([...]): the same numbers after.
+    by_hand, by_reset = VelocityEstimator(DT, 0.5, 2), VelocityEstimator(DT, 0.5, 2)
+    for est in (by_hand, by_reset):
+        est.update([0.0, 0.0])
+        est.update([0.1, -0.1])
+    by_hand.estimate, by_hand.previous = 0, [1.0, 1.0]
+    by_reset.reset([1.0, 1.0])
+    assert by_hand.estimate.shape == (2,) and by_hand.estimate.dtype == float
+    for q in ([1.01, 1.0], [1.03, 0.98], [1.04, 0.97]):
+        np.testing.assert_array_equal(by_hand.update(q), by_reset.update(q))
+    with pytest.raises(ValueError):
+        by_hand.estimate = [1.0, 2.0, 3.0]                  # not 2 joints: refused, not broadcast
+    with pytest.raises(ValueError):
+        by_hand.previous = [1.0]
+    np.testing.assert_array_equal(by_hand.estimate, by_reset.estimate)
+
+
 @pytest.mark.parametrize('make, text', [
     (lambda: VelocityEstimator(DT, 0.0, 3), 'gain = 0.0'),
     (lambda: VelocityEstimator(DT, 1.5, 3), r'gain = 1.5: allowed range \(0, 1\]'),
