@@ -17,7 +17,8 @@ import numpy as np
 from pneubot_bench.results import fmt
 from pneubot_bench.signals import loop_stats, sim_loop_stats
 
-__all__ = ['STOP_SPEC_MS', 'stamp_ns', 'LiveGraph', 'RelayPair', 'relay_domain', 'identify_at', 'graph_params_file',
+__all__ = ['STOP_SPEC_MS', 'stamp_ns', 'LiveGraph', 'RelayPair', 'relay_domain', 'process_cpu_seconds',
+           'identify_at', 'graph_params_file',
            'graph_nodes', 'StampLog', 'SimTiming', 'kill_trials', 'timing_run']
 
 
@@ -141,31 +142,41 @@ class LiveGraph:
 
     def thread_cpu_seconds(self):
         """CPU seconds so far of each child's main thread (the one that spins) and of its other
-        threads together (the middleware's), by node name: ``{'main': s, 'others': s}``."""
-        import psutil
+        threads together (the middleware's), by node name: ``{'main': s, 'others': s}``; a child
+        that is gone is left out."""
         out = {}
         for name, child in self.launch.children.items():
-            try:
-                threads = psutil.Process(child.pid).threads()
-            except psutil.Error:
-                continue
-            main = sum(t.user_time + t.system_time for t in threads if t.id == child.pid)
-            out[name] = {'main': main, 'others': sum(t.user_time + t.system_time for t in threads) - main}
+            split = process_cpu_seconds(child.pid, threads=True)
+            if split is not None:
+                out[name] = {'main': split[0], 'others': split[1]}
         return out
 
     def cpu_seconds(self):
-        """CPU seconds (user + system) so far of each child process, by node name."""
-        import psutil
+        """CPU seconds so far of each child process (NaN for one that is gone) and of this one, by name."""
         out = {}
         for name, child in self.launch.children.items():
-            try:
-                t = psutil.Process(child.pid).cpu_times()
-                out[name] = t.user + t.system
-            except psutil.Error:
-                out[name] = math.nan
-        t = psutil.Process().cpu_times()
-        out['bench (this process)'] = t.user + t.system
+            total = process_cpu_seconds(child.pid)
+            out[name] = math.nan if total is None else total
+        out['bench (this process)'] = process_cpu_seconds(os.getpid())
         return out
+
+
+def process_cpu_seconds(pid, threads=False):
+    """CPU seconds (user + system) process ``pid`` has used so far; None once it is gone.
+
+    ``threads``: ``(main thread's, the other threads' together)`` instead of the total.
+    """
+    import psutil
+    try:
+        proc = psutil.Process(pid)
+        if not threads:
+            times = proc.cpu_times()
+            return times.user + times.system
+        per_thread = proc.threads()
+    except psutil.Error:
+        return None
+    main = sum(t.user_time + t.system_time for t in per_thread if t.id == pid)
+    return main, sum(t.user_time + t.system_time for t in per_thread) - main
 
 
 def relay_domain(bench):
@@ -207,9 +218,9 @@ class RelayPair:
         time.sleep(max(0.0, self.started + seconds - time.monotonic()))
 
     def cpu_seconds(self):
-        """CPU seconds (user + system) of the two processes so far."""
-        import psutil
-        return sum(sum(psutil.Process(c.pid).cpu_times()[:2]) for c in self.procs)
+        """CPU seconds (user + system) of the two processes so far (NaN if one is gone)."""
+        totals = [process_cpu_seconds(c.pid) for c in self.procs]
+        return math.nan if None in totals else sum(totals)
 
     def __exit__(self, *exc):
         try:
