@@ -332,3 +332,22 @@ def test_open_page_for_the_benchmark_counts_the_live_messages(console):
     print(f'open_page: {stats["live_messages"]} live messages in {stats["seconds"]:.1f} s '
           f'({stats["rate_hz"]:.1f} Hz; the console pushes at 20 Hz)')
     assert stats['live_messages'] >= 15          # 60 at 20 Hz; a starved browser gets fewer, never none
+
+
+def test_alternate_page_for_the_benchmark_opens_the_page_in_every_other_segment(console):
+    from pneubot_console.headless import alternate_page
+    _graph, _launcher, url = console
+    segments = alternate_page(url, seconds=6.0, segments=4, settle_s=0.5)
+    print('alternate_page: ' + ', '.join(f'{"open" if s["open"] else "closed"} {s["t1"] - s["t0"]:.2f} s '
+                                         f'{s["live_messages"]} messages' for s in segments))
+    assert [s['open'] for s in segments] == [False, True, False, True]
+    for seg, after in zip(segments, segments[1:]):
+        assert seg['t0'] < seg['t1'] <= after['t0'] < seg['t1'] + 0.5     # back to back
+    for seg in segments:
+        assert seg['t1'] - seg['t0'] >= 1.5 - 0.01        # 6 s / 4, navigation included
+        if seg['open']:
+            assert seg['live_messages'] >= 5              # 30 at 20 Hz; a starved browser gets fewer, never none
+        else:
+            assert seg['live_messages'] == 0
+    with pytest.raises(ValueError, match='segments = 3'):
+        alternate_page(url, seconds=6.0, segments=3)

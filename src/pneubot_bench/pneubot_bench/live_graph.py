@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from pneubot_bench.results import fmt
-from pneubot_bench.signals import loop_stats, sim_loop_stats
+from pneubot_bench.signals import loop_stats, sim_loop_stats, split_loop_stats
 
 __all__ = ['STOP_SPEC_MS', 'stamp_ns', 'LiveGraph', 'RelayPair', 'relay_domain', 'process_cpu_seconds',
            'identify_at', 'graph_params_file',
@@ -420,14 +420,24 @@ def _free_port():
         return s.getsockname()[1]
 
 
+PAGE_SEGMENT_S = 2.5     # s: the page closed and open in turn, in segments of about this length
+PAGE_SETTLE_S = 3.0      # s: the browser's start-up, before the first segment and the window
+
+
+def page_segments(duration_s):
+    """How many alternating segments (closed, open, ...) ``duration_s`` is cut into: even, >= 2."""
+    return max(2, 2 * int(duration_s // (2 * PAGE_SEGMENT_S)))
+
+
 def _page_thread(url, seconds, out):
-    """A thread that keeps the console's page open in headless chromium for ``seconds``."""
+    """A thread with one headless chromium: the console's page closed and open in turn for ``seconds``
+    after :data:`PAGE_SETTLE_S` (``pneubot_console.headless.alternate_page``; ``out['segments']``)."""
     import threading
 
     def run():
         try:
-            from pneubot_console.headless import open_page
-            out.update(open_page(url, seconds))
+            from pneubot_console.headless import alternate_page
+            out['segments'] = alternate_page(url, seconds, page_segments(seconds), settle_s=PAGE_SETTLE_S)
         except Exception as exc:  # noqa: BLE001 - reported in the results, never silent
             out['error'] = f'{type(exc).__name__}: {exc}'
     return threading.Thread(target=run, name='console-page', daemon=True)
@@ -460,10 +470,10 @@ def timing_run(bench, rate_hz, duration_s, stop_trials=0, realtime=True, executo
         sim = SimTiming(g.node)
         ok_at_start = g.stay_ok(hold_s=1.0)
         page_stats = {}
-        if page:        # the page open before the window and through it
-            viewer = _page_thread(f'http://127.0.0.1:{port}/', duration_s + 4.0, page_stats)
+        if page:        # the browser started before the window; then the page closed and open in turn
+            viewer = _page_thread(f'http://127.0.0.1:{port}/', duration_s, page_stats)
             viewer.start()
-            g.watcher.spin_for(3.0)
+            g.watcher.spin_for(PAGE_SETTLE_S)
         if pair is not None:
             pair.settle()
         threads0 = g.thread_cpu_seconds() if profile_dir else None
@@ -472,15 +482,15 @@ def timing_run(bench, rate_hz, duration_s, stop_trials=0, realtime=True, executo
         sim.active = True
         states_before = len(g.safety)
         g.watcher.spin_for(duration_s)
-        sim.active = False
         cpu1, w1 = g.cpu_seconds(), time.monotonic()
         relay1 = pair.cpu_seconds() if pair is not None else None
         if profile_dir:
             threads1 = g.thread_cpu_seconds()
             stats_threads = {n: {k: 100.0 * (threads1[n][k] - threads0[n][k]) / (w1 - w0) for k in threads1[n]}
                              for n in threads1 if n in threads0}
-        if page:
-            viewer.join(timeout=30.0)
+        if page:        # the sim's timing kept to the last segment's end (a slow browser start shifts them)
+            g.watcher.spin_until(lambda: not viewer.is_alive(), 30.0)
+        sim.active = False
         # Then, shorter, the round trip as this process sees it (its own executor delay included).
         log = StampLog(g.node)
         g.watcher.spin_for(0.5)
@@ -503,6 +513,8 @@ def timing_run(bench, rate_hz, duration_s, stop_trials=0, realtime=True, executo
         stats['window_s'] = w1 - w0
         if page:
             stats['page'] = page_stats
+            if 'segments' in page_stats:
+                stats['page_split'] = split_loop_stats(sim.rows, 1.0 / rate_hz, page_stats['segments'])
         if stop_trials:
             stats['stop_trials'] = kill_trials(bench, g, stop_trials)
     return stats

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-__all__ = ['hf_rms', 'percentiles', 'rms', 'sim_loop_stats', 'loop_stats']
+__all__ = ['hf_rms', 'percentiles', 'rms', 'sim_loop_stats', 'split_loop_stats', 'loop_stats']
 
 
 def hf_rms(u, dt_s, cutoff_hz=10.0):
@@ -59,6 +59,33 @@ def sim_loop_stats(rows, dt_s, lost=0):
             'round_trip_ms': percentiles(rt, 1e3), 'period_ms': percentiles(np.diff(stamps), 1e3),
             'demand_age_ms': percentiles(a[1:, 2][answered], 1e3),
             'round_trip_all_ms': (rt * 1e3).tolist(), 'period_all_ms': (np.diff(stamps) * 1e3).tolist()}
+
+
+def split_loop_stats(rows, dt_s, segments):
+    """:func:`sim_loop_stats` of the rows in each segment, pooled by kind: ``{'open': ..., 'closed': ...}``.
+
+    ``segments``: dicts with ``open`` (bool), ``t0`` and ``t1`` (s, the stamps' clock); a row
+    belongs to the segment with ``t0 <= stamp < t1`` (rows between segments to none). Each kind
+    gets ``segments``, ``seconds`` (their length), ``samples``, ``skipped`` and ``unanswered``
+    (summed over its segments, each counted as :func:`sim_loop_stats` does) and ``round_trip_ms``
+    (percentiles of every answered sample of its segments together).
+    """
+    a = np.array(rows, dtype=float).reshape(-1, 3)
+    out = {}
+    for kind, want in (('open', True), ('closed', False)):
+        mine = [s for s in segments if bool(s['open']) == want]
+        total = {'segments': len(mine), 'seconds': float(sum(s['t1'] - s['t0'] for s in mine)),
+                 'samples': 0, 'skipped': 0, 'unanswered': 0}
+        rt_ms = []
+        for seg in mine:
+            part = sim_loop_stats(a[(a[:, 0] >= seg['t0']) & (a[:, 0] < seg['t1'])], dt_s)
+            total['samples'] += part['samples']
+            total['skipped'] += part.get('skipped', 0)
+            total['unanswered'] += part.get('unanswered', 0)
+            rt_ms += part.get('round_trip_all_ms', [])
+        total['round_trip_ms'] = percentiles(rt_ms)
+        out[kind] = total
+    return out
 
 
 def loop_stats(samples, commands, dt_s, tail=5):

@@ -69,7 +69,7 @@ def _timing_rows(exp, tag, s, rate, floors):
 
 
 PAGE_TAG = '100 Hz, console page open'
-PAGE_WORSE_FLOOR = 1.10      # the loop's round trip p99 with a page open / without, same run
+PAGE_WORSE_FLOOR = 1.10      # the loop's round trip p99 with a page open / closed, same graph
 
 
 def _console_missing():
@@ -82,22 +82,36 @@ def _console_missing():
     return None
 
 
-def _page_rows(exp, base, with_page):
-    """The loop with the console's page open against without it, in the same bench run."""
-    rt0, rt1 = base['sim']['round_trip_ms']['p99'], with_page['sim']['round_trip_ms']['p99']
-    ratio = rt1 / rt0 if rt0 > 0 else math.inf
+def _page_rows(exp, with_page):
+    """The loop with the console's page open against closed, in the same graph (alternating segments)."""
     page = with_page.get('page', {})
-    seen = (f'{page["live_messages"]} live messages in {fmt(page["seconds"])} s ({fmt(page["rate_hz"])} Hz)'
-            if 'live_messages' in page else f'page not open: {page.get("error", "no result")}')
-    exp.rows.append(Row('100 Hz with the console page open: round trip p99 with / without (same run)',
-                        f'{fmt(ratio)} ({fmt(rt1)} / {fmt(rt0)} ms); console CPU '
-                        f'{fmt(with_page["cpu_pct"].get("pneubot_console", math.nan), 2)} %; the page: {seen}',
+    split = with_page.get('page_split')
+    console_pct = fmt(with_page['cpu_pct'].get('pneubot_console', math.nan), 2)
+    if split is None or not split['open']['segments'] or not split['closed']['segments']:
+        why = f'page not open: {page.get("error", "no segments")}'
+        exp.rows.append(Row('100 Hz with the console page open: round trip p99 with / without (same graph)',
+                            f'not measured ({why}); console CPU {console_pct} %', f'≤ {PAGE_WORSE_FLOOR:g}',
+                            Check('round trip p99 with a console page / without', math.inf, '<=',
+                                  PAGE_WORSE_FLOOR, 'x', timing=True)))
+        return
+    opened, closed = split['open'], split['closed']
+    rt1, rt0 = opened['round_trip_ms']['p99'], closed['round_trip_ms']['p99']
+    ratio = rt1 / rt0 if rt0 > 0 else math.inf
+    live = sum(seg['live_messages'] for seg in page['segments'])
+    n = opened['segments'] + closed['segments']
+    exp.rows.append(Row(f'100 Hz with the console page open: round trip p99 with / without (one graph, {n} '
+                        f'segments of {fmt(opened["seconds"] / opened["segments"])} s, closed and open in turn)',
+                        f'{fmt(ratio)} ({fmt(rt1)} / {fmt(rt0)} ms; {opened["round_trip_ms"]["n"]} / '
+                        f'{closed["round_trip_ms"]["n"]} commands); console CPU {console_pct} %; the page: '
+                        f'{live} live messages in {fmt(opened["seconds"])} s open '
+                        f'({fmt(live / opened["seconds"] if opened["seconds"] > 0 else 0.0)} Hz)',
                         f'≤ {PAGE_WORSE_FLOOR:g}', Check('round trip p99 with a console page / without', ratio, '<=',
                                                         PAGE_WORSE_FLOOR, 'x', timing=True)))
-    missed0 = base['sim']['skipped'] + base['sim']['unanswered']
-    missed1 = with_page['sim']['skipped'] + with_page['sim']['unanswered']
-    exp.rows.append(Row('100 Hz with the console page open: missed samples with / without', f'{missed1} / {missed0}',
-                        '0', Check('missed samples with a console page open', missed1, '<=', 0, '', timing=True)))
+    missed1 = opened['skipped'] + opened['unanswered']
+    missed0 = closed['skipped'] + closed['unanswered']
+    exp.rows.append(Row('100 Hz with the console page open: missed samples with / without (same graph)',
+                        f'{missed1} / {missed0}', '0',
+                        Check('missed samples with a console page open', missed1, '<=', 0, '', timing=True)))
 
 
 PROFILED_TAG = '100 Hz, profiled'
@@ -170,7 +184,7 @@ def exp_timing(bench):
         else:
             _timing_rows(exp, tag, res[tag], rate, floors=rt)
     if PAGE_TAG in res:
-        _page_rows(exp, res['100 Hz'], res[PAGE_TAG])
+        _page_rows(exp, res[PAGE_TAG])
     graph = {tag: sum(v for n, v in s['cpu_pct'].items() if n in GRAPH_NODES) for tag, s in res.items()}
     beside = res['100 Hz'].get('relay_cpu_pct', math.nan)
     ratio = graph['100 Hz'] / beside if beside > 0 else math.inf

@@ -96,6 +96,30 @@ def test_sim_loop_stats_does_not_count_what_the_observer_lost_as_skipped():
     assert blind['skipped'] == 11
 
 
+def test_split_loop_stats_pools_the_open_and_the_closed_segments_of_one_run():
+    from pneubot_bench.signals import split_loop_stats
+    t_start, dt = 1_700_000_000.0, 0.01          # wall-clock stamps, as the realtime sim's
+    segments = [{'open': k % 2 == 1, 't0': t_start + k, 't1': t_start + k + 1.0} for k in range(4)]
+    rows = []
+    for k in range(400):
+        t = t_start + k * dt + 1e-6
+        opened = int(k * dt) % 2 == 1
+        rows.append((t, 0.003 if opened else 0.001, 0.01))
+    rows[150] = (rows[150][0], math.nan, math.nan)       # a command after the next sample, page open
+    del rows[50:53]                                      # three samples not taken, page closed
+    rows.append((t_start + 4.5, 0.05, 0.01))             # after the last segment: in neither
+    split = split_loop_stats(rows, dt, segments)
+    opened, closed = split['open'], split['closed']
+    assert (opened['segments'], closed['segments']) == (2, 2)
+    assert opened['seconds'] == pytest.approx(2.0) and closed['seconds'] == pytest.approx(2.0)
+    assert (opened['samples'], opened['skipped'], opened['unanswered']) == (200, 0, 1)
+    assert (closed['samples'], closed['skipped'], closed['unanswered']) == (197, 3, 0)
+    # The first sample of each segment has no round trip of its own in the segment.
+    assert opened['round_trip_ms']['n'] == 2 * 99 - 1 and closed['round_trip_ms']['n'] == 2 * 99 - 3
+    assert opened['round_trip_ms']['p99'] == pytest.approx(3.0)
+    assert closed['round_trip_ms']['max'] == pytest.approx(1.0)   # the late row after the end is in neither
+
+
 def test_loop_stats_counts_skipped_unanswered_and_late_samples_and_ignores_jitter():
     from pneubot_bench.signals import loop_stats
     dt_ns = 10_000_000

@@ -7,9 +7,11 @@ updates, and a fresh user-data folder each time.
 
 For the benchmark (loop figures with and without a page open)::
 
-    from pneubot_console.headless import open_page
+    from pneubot_console.headless import alternate_page, open_page
     stats = open_page('http://127.0.0.1:8080/', seconds=30.0)    # blocks while the page is open
     stats['live_messages'], stats['rate_hz']
+    # One browser for 30 s: about:blank and the page in turn, 2.5 s each (wall-clock bounds).
+    segments = alternate_page('http://127.0.0.1:8080/', seconds=30.0, segments=12)
 
 Example
 -------
@@ -24,7 +26,8 @@ import shutil
 import tempfile
 import time
 
-__all__ = ['CHROMIUM', 'CHROMIUM_ARGS', 'BrowserMissing', 'check_chromium', 'headless_page', 'open_page']
+__all__ = ['CHROMIUM', 'CHROMIUM_ARGS', 'BrowserMissing', 'check_chromium', 'headless_page', 'open_page',
+           'alternate_page']
 
 CHROMIUM = '/usr/bin/chromium'
 CHROMIUM_ARGS = ('--no-sandbox', '--disable-background-networking', '--disable-component-update')
@@ -79,3 +82,34 @@ def open_page(url, seconds, path=CHROMIUM):
         n = page.evaluate('() => window.pneubotLiveCount || 0') - n0
         dt = time.monotonic() - t0
     return {'live_messages': int(n), 'seconds': dt, 'rate_hz': n / dt if dt > 0 else 0.0}
+
+
+def alternate_page(url, seconds, segments, settle_s=0.0, path=CHROMIUM):
+    """One headless chromium for ``settle_s`` + ``seconds``: about:blank and the page at ``url`` in turn.
+
+    After ``settle_s`` on about:blank (the browser's start-up), ``seconds`` are cut into
+    ``segments`` equal parts (an even number >= 2), the first on about:blank, the next with the
+    page open, and so on: a loop timed in the same run with the page and without it, in
+    interleaved wall-clock windows, so the machine's speed moving during the run counts on both
+    sides. Leaving the page closes its WebSocket, as closing the tab does.
+
+    Returns one dict per segment: ``open`` (bool), ``t0`` and ``t1`` (``time.time()``, s: when it
+    began, its navigation included, and ended) and ``live_messages`` (what the page received
+    over its WebSocket in that segment; 0 on about:blank).
+    """
+    if segments < 2 or segments % 2:
+        raise ValueError(f'segments = {segments}: allowed an even number >= 2 (closed and open in turn)')
+    if not seconds > 0.0:
+        raise ValueError(f'seconds = {seconds}: allowed > 0 s')
+    each_s = seconds / segments
+    out = []
+    with headless_page('about:blank', path) as page:
+        page.wait_for_timeout(1000.0 * settle_s)
+        for i in range(segments):
+            opened = i % 2 == 1
+            t0 = time.time()
+            page.goto(url if opened else 'about:blank')
+            page.wait_for_timeout(1000.0 * max(0.0, t0 + each_s - time.time()))
+            n = page.evaluate('() => window.pneubotLiveCount || 0') if opened else 0
+            out.append({'open': opened, 't0': t0, 't1': time.time(), 'live_messages': int(n)})
+    return out
