@@ -169,5 +169,5 @@ class VelocityEstimator:
     def reset(self, q=None, t_s=None):
         """Restart: zero estimate; ``q`` (rad), if given, is the previous sample, taken at ``t_s`` (s)."""
         self._estimate = np.zeros(self.n_joints)
-        self.previous = None if q is None else np.array(q, dtype=float)
+        self.previous = q                # the setter makes it n_joints floats (or None)
         self.previous_t_s = None if q is None or t_s is None else float(t_s)
