@@ -325,15 +325,6 @@ def test_a_non_local_console_needs_its_token(console):
     launcher.stop('token_console', grace_s=2.0)
 
 
-def test_open_page_for_the_benchmark_counts_the_live_messages(console):
-    from pneubot_console.headless import open_page
-    _graph, _launcher, url = console
-    stats = open_page(url, seconds=3.0)
-    print(f'open_page: {stats["live_messages"]} live messages in {stats["seconds"]:.1f} s '
-          f'({stats["rate_hz"]:.1f} Hz; the console pushes at 20 Hz)')
-    assert stats['live_messages'] >= 15          # 60 at 20 Hz; a starved browser gets fewer, never none
-
-
 def test_alternate_page_for_the_benchmark_opens_the_page_in_every_other_segment(console):
     from pneubot_console.headless import alternate_page
     _graph, _launcher, url = console

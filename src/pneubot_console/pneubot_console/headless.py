@@ -7,9 +7,7 @@ updates, and a fresh user-data folder each time.
 
 For the benchmark (loop figures with and without a page open)::
 
-    from pneubot_console.headless import alternate_page, open_page
-    stats = open_page('http://127.0.0.1:8080/', seconds=30.0)    # blocks while the page is open
-    stats['live_messages'], stats['rate_hz']
+    from pneubot_console.headless import alternate_page
     # One browser for 30 s: about:blank and the page in turn, 2.5 s each (wall-clock bounds).
     segments = alternate_page('http://127.0.0.1:8080/', seconds=30.0, segments=12)
 
@@ -26,8 +24,7 @@ import shutil
 import tempfile
 import time
 
-__all__ = ['CHROMIUM', 'CHROMIUM_ARGS', 'BrowserMissing', 'check_chromium', 'headless_page', 'open_page',
-           'alternate_page']
+__all__ = ['CHROMIUM', 'CHROMIUM_ARGS', 'BrowserMissing', 'check_chromium', 'headless_page', 'alternate_page']
 
 CHROMIUM = '/usr/bin/chromium'
 CHROMIUM_ARGS = ('--no-sandbox', '--disable-background-networking', '--disable-component-update')
@@ -67,21 +64,6 @@ def headless_page(url, path=CHROMIUM, viewport=None):
                 ctx.close()
     finally:
         shutil.rmtree(profile, ignore_errors=True)
-
-
-def open_page(url, seconds, path=CHROMIUM):
-    """Keep the page at ``url`` open for ``seconds``; the live messages it got and their rate.
-
-    Returns ``{'live_messages': n, 'seconds': s, 'rate_hz': n / s}``: what the page received
-    over its WebSocket while open (counted in the page), for the benchmark's "with a page" run.
-    """
-    with headless_page(url, path) as page:
-        n0 = page.evaluate('() => window.pneubotLiveCount || 0')
-        t0 = time.monotonic()
-        page.wait_for_timeout(seconds * 1000.0)
-        n = page.evaluate('() => window.pneubotLiveCount || 0') - n0
-        dt = time.monotonic() - t0
-    return {'live_messages': int(n), 'seconds': dt, 'rate_hz': n / dt if dt > 0 else 0.0}
 
 
 def alternate_page(url, seconds, segments, settle_s=0.0, path=CHROMIUM):

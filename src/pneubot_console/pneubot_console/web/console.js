@@ -76,7 +76,7 @@
 
   function onLive(s) {
     state.last = s;
-    window.pneubotLiveCount = (window.pneubotLiveCount || 0) + 1;     // read by headless.open_page
+    window.pneubotLiveCount = (window.pneubotLiveCount || 0) + 1;     // read by headless.alternate_page
     if (s.point) {
       const tr = state.trace;
       if (tr.length && s.point[0] < tr[tr.length - 1][0]) tr.length = 0;     // the graph restarted
